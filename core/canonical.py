@@ -134,7 +134,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, 1e-12)
 
 
-def _triad(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+def triad(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     """Orthonormal frames (..., 3, 3) whose columns are primary, secondary⊥, their cross."""
     e1 = _unit(primary)
     e2 = _unit(secondary - np.sum(secondary * e1, axis=-1, keepdims=True) * e1)
@@ -200,8 +200,8 @@ def global_rotations_from_positions(positions: np.ndarray) -> np.ndarray:
 
     def solve(name: str, cue: np.ndarray) -> None:
         child, rest_primary, rest_cue = _FRAMES[name]
-        observed = _triad(p[:, J[child]] - p[:, J[name]], cue)
-        rest = _triad(rest_primary, rest_cue)
+        observed = triad(p[:, J[child]] - p[:, J[name]], cue)
+        rest = triad(rest_primary, rest_cue)
         g[:, J[name]] = quat.from_matrix(observed @ rest.T)
 
     hip_line = p[:, J["left_hip"]] - p[:, J["right_hip"]]
