@@ -15,6 +15,14 @@ from pathlib import Path
 import numpy as np
 
 from .canonical import CANONICAL_JOINTS, CanonicalClip, canonical_clip_from_positions
+from .canonical_detail import (
+    CANONICAL_INDEX,
+    DETAIL_INDEX,
+    DETAIL_JOINTS,
+    DETAILED_JOINTS,
+    DetailedClip,
+    detailed_clip_from_positions,
+)
 from .errors import InputError
 from .skeleton import Motion
 
@@ -40,6 +48,7 @@ class SkeletonPreset:
     skip_first_frames: int = 0
     fps_overrides: dict = field(default_factory=dict)
     root_position_relative: bool = False  # root position channels add to the root OFFSET
+    detail: dict = field(default_factory=dict)  # detail joint -> source spec (31-joint loads)
 
     def source_joints(self) -> set[str]:
         names = set()
@@ -63,6 +72,11 @@ def load_skeleton_presets(folder: Path | None = None) -> dict[str, SkeletonPrese
             raise InputError(
                 f"{path.name}: expected a mapping for every canonical joint, missing {missing}"
             )
+        unknown = sorted(set(d.get("detail", {})) - set(DETAIL_JOINTS))
+        if unknown:
+            raise InputError(
+                f"{path.name}: expected [detail] keys among {list(DETAIL_JOINTS)}, got {unknown}"
+            )
         presets[d["name"]] = SkeletonPreset(
             name=d["name"],
             description=d.get("description", ""),
@@ -74,6 +88,7 @@ def load_skeleton_presets(folder: Path | None = None) -> dict[str, SkeletonPrese
             skip_first_frames=int(d.get("skip_first_frames", 0)),
             fps_overrides=dict(d.get("fps_overrides", {})),
             root_position_relative=bool(d.get("root_position_relative", False)),
+            detail=dict(d.get("detail", {})),
         )
     return presets
 
@@ -148,6 +163,49 @@ def read_source(path: Path, root_position_relative: bool = False) -> Motion:
 
 def canonical_positions(positions: np.ndarray, joint_names, preset: SkeletonPreset) -> np.ndarray:
     """Map source joint positions (n_frames, n_src, 3) to canonical ones (n_frames, 19, 3)."""
+    return _mapped_positions(positions, joint_names, preset, preset.joints, CANONICAL_JOINTS)
+
+
+def detail_positions(positions: np.ndarray, joint_names, preset: SkeletonPreset) -> np.ndarray:
+    """Map source joint positions (n_frames, n_src, 3) to the detail joints (n_frames, 12, 3).
+
+    Raises InputError naming the detail joints the preset's ``[detail]`` table does not map.
+    """
+    require_detail(preset)
+    return _mapped_positions(positions, joint_names, preset, preset.detail, DETAIL_JOINTS)
+
+
+def require_detail(preset: SkeletonPreset, source: str = "") -> None:
+    """Raise InputError (prefixed with ``source``, e.g. a file name) unless ``preset`` maps all
+    12 detail joints: a 31-joint clip holds no invented joints, so partial detail is refused."""
+    missing = [j for j in DETAIL_JOINTS if j not in preset.detail]
+    if missing:
+        raise InputError(
+            f"{source + ': ' if source else ''}expected all {len(DETAIL_JOINTS)} detail joints "
+            f"of the 31-joint skeleton, got {len(DETAIL_JOINTS) - len(missing)} in family "
+            f"{preset.name}; missing {missing}"
+        )
+
+
+def _with_detail(
+    canon: np.ndarray, positions: np.ndarray, joint_names, preset: SkeletonPreset, source: str
+) -> np.ndarray:
+    """Canonical positions (n_frames, 19, 3) and their source (n_frames, n_src, 3) to detailed
+    positions (n_frames, 31, 3); errors name ``source``."""
+    try:
+        extra = detail_positions(positions, joint_names, preset)
+    except InputError as e:
+        raise InputError(f"{source}: {e}") from None
+    full = np.empty((canon.shape[0], len(DETAILED_JOINTS), 3))
+    full[:, CANONICAL_INDEX] = canon
+    full[:, DETAIL_INDEX] = extra
+    return full
+
+
+def _mapped_positions(
+    positions: np.ndarray, joint_names, preset: SkeletonPreset, specs: dict, targets
+) -> np.ndarray:
+    """Positions (n_frames, len(targets), 3) of the ``targets`` joints by their ``specs``."""
     index = {strip_namespace(n): i for i, n in enumerate(joint_names)}
 
     def at(name: str) -> np.ndarray:
@@ -155,9 +213,9 @@ def canonical_positions(positions: np.ndarray, joint_names, preset: SkeletonPres
             raise InputError(f"preset {preset.name}: expected source joint {name!r}, not found")
         return positions[:, index[name]]
 
-    out = np.empty((positions.shape[0], len(CANONICAL_JOINTS), 3))
-    for j, canon in enumerate(CANONICAL_JOINTS):
-        spec = preset.joints[canon]
+    out = np.empty((positions.shape[0], len(targets), 3))
+    for j, canon in enumerate(targets):
+        spec = specs[canon]
         if isinstance(spec, str):
             out[:, j] = at(spec)
         elif "between" in spec:
@@ -259,10 +317,14 @@ def load_clip(
     fps: float = 30.0,
     presets: dict[str, SkeletonPreset] | None = None,
     preset: str | None = None,
-) -> CanonicalClip:
+    detail: bool = False,
+) -> CanonicalClip | DetailedClip:
     """Read one MoCap file and convert it to a canonical clip at ``fps``.
 
-    Raises InputError (naming the file) for unreadable files and unknown skeletons.
+    With ``detail`` the clip is on the 31-joint detailed skeleton (core/canonical_detail.py):
+    a DetailedClip whose 19 canonical joints have exactly the positions of the 19-joint load.
+    Raises InputError (naming the file) for unreadable files and unknown skeletons, and with
+    ``detail`` for a family whose preset does not map all 12 detail joints (no partial detail).
     """
     path = Path(path)
     presets = presets if presets is not None else load_skeleton_presets()
@@ -276,6 +338,8 @@ def load_clip(
             chosen = detect_preset(motion.skeleton.names, presets)
         except InputError as e:
             raise InputError(f"{path.name}: {e}") from None
+    if detail:
+        require_detail(chosen, path.name)
     if chosen.root_position_relative:
         motion = read_source(path, root_position_relative=True)
     src_fps = nominal_fps(motion.fps)
@@ -288,12 +352,16 @@ def load_clip(
     canon = canonical_positions(positions, motion.skeleton.names, chosen)
     scale = chosen.unit_scale
     scale = detect_unit_scale(canon) if scale == "auto" else float(scale)
+    if detail:
+        canon = _with_detail(canon, positions, motion.skeleton.names, chosen, path.name)
     canon = canon * scale
     if chosen.up_axis == "y":
         canon = zup_from_yup(canon)
     canon = resample_positions(canon, src_fps, fps)
     meta = clip_info(path)
     meta.update(family=chosen.name, source_fps=src_fps, unit_scale=scale)
+    if detail:
+        return detailed_clip_from_positions(canon, fps, name=path.stem, meta=meta)
     return canonical_clip_from_positions(canon, fps, name=path.stem, meta=meta)
 
 
@@ -322,11 +390,15 @@ def _looks_like_deepmimic(path: Path) -> bool:
     return head.lstrip().startswith("{") and '"Frames"' in head
 
 
-def load_library(paths, fps: float = 30.0, exclude=()) -> tuple[list[CanonicalClip], list]:
+def load_library(
+    paths, fps: float = 30.0, exclude=(), detail: bool = False
+) -> tuple[list[CanonicalClip] | list[DetailedClip], list]:
     """Load every clip under ``paths``; returns (clips, skipped) with skipped = [(path, reason)].
 
     ``exclude`` holds glob patterns matched against the file path, file name, clip id and subject;
-    excluded files are listed in skipped with reason "excluded".
+    excluded files are listed in skipped with reason "excluded". With ``detail`` the clips are
+    DetailedClips (31 joints) and files of a family without the detail are skipped, the reason
+    naming the missing joints.
     """
     presets = load_skeleton_presets()
     clips, skipped = [], []
@@ -337,7 +409,7 @@ def load_library(paths, fps: float = 30.0, exclude=()) -> tuple[list[CanonicalCl
             skipped.append((str(f), "excluded"))
             continue
         try:
-            clips.append(load_clip(f, fps=fps, presets=presets))
+            clips.append(load_clip(f, fps=fps, presets=presets, detail=detail))
         except InputError as e:
             skipped.append((str(f), str(e)))
     return clips, skipped
