@@ -5,9 +5,9 @@ Each of the 31 joints stands for one ASF bone, placed where a BVH conversion put
 at the bone's start. The 19 canonical joints keep their names, positions and (global) frames;
 ``pelvis`` stands for the ASF ``root`` but stays the hip-joint midpoint. The 12 detail joints:
 
-==================  ===========  ===========================================================
-joint               ASF bone     where the CMU conversions in the shared data put it
-==================  ===========  ===========================================================
+==================  ===========  ==============================================================
+joint               ASF bone     where the ASF-hierarchy conversions (asf30, mb, hybrid) put it
+==================  ===========  ==============================================================
 left/right_pelvis   l/rhipjoint  on the root: the pelvic bone from the root to the hip
 lower_back          lowerback    on the root, below ``spine`` (ASF upperback)
 lower_neck          lowerneck    on ``chest`` (ASF thorax), below ``neck`` (upperneck)
@@ -15,7 +15,7 @@ left/right_clavicle l/rclavicle  on ``chest``, the collar bone out to the should
 left/right_hand     l/rhand      on the wrist, the hand bone out to the fingers
 left/right_fingers  l/rfingers   the finger bones' base (leaf)
 left/right_thumb    l/rthumb     on the wrist, the thumb's base (leaf, child of the hand)
-==================  ===========  ===========================================================
+==================  ===========  ==============================================================
 
 Other families map their own joints of the same role (Daz ``lCollar``, ``lMid1``,
 ``lThumb1``, ...) in the ``[detail]`` table of their preset (presets/skeletons/*.toml).
@@ -27,15 +27,16 @@ gives them (the wrists stay the forearm's: the hand below carries the wrist's be
 shortest arc that carries the parent's rest direction of their bone (up for back and neck, out
 along the arm for the clavicles) onto the observed bone: a swing, the twist coming from the
 parent. A hand's frame points at the fingers and takes its twist from the thumb where the thumb
-sits apart from the hand (Daz, iClone), else from the forearm (the CMU conversions put the
-thumb on the wrist). Joints whose ASF bone has no degrees of freedom or whose positions fix no
-bone take a rigid neighbour's frame: the pelvic bones the pelvis's, fingers and thumb the
+sits apart from the hand (Daz, iClone), else from the forearm (the ASF-hierarchy conversions
+put the thumb on the wrist). Joints whose ASF bone has no degrees of freedom or whose positions
+fix no bone take a rigid neighbour's frame: the pelvic bones the pelvis's, fingers and thumb the
 hand's. Rest pose, as for the 19: T-pose, palms down, every joint frame the world frame.
 
 The pelvis frame follows the spine (as for the 19), while the ASF root, 11 cm above the hip
 midpoint in the CMU conversions, is rigid with the hips: the lumbar joint moves the root-borne
-joints (pelvic bones, lower back and so the whole upper body) by a few mm inside the pelvis
-frame, which forward kinematics on constant offsets cannot follow (see tests for the figures).
+joints (pelvic bones, lower back and so the whole upper body) inside the pelvis frame, which
+forward kinematics on constant offsets cannot follow: a mean 2 mm in a walk, 21 mm in a dance
+with strong back bends (MotionBuilder 05_06), as the 19-joint load's spine and shoulders.
 """
 
 from dataclasses import dataclass
@@ -65,7 +66,7 @@ DETAIL_JOINTS: tuple[str, ...] = (
 # The 31 joints in CMU ASF order (depth first, so a BVH written from them reads back in this
 # order), each with its ASF bone and its parent. One change to the ASF tree: the thumb hangs
 # from the hand, not the wrist, so that the hand's frame (which the thumb fixes) carries it;
-# where the thumb sits on the wrist (the CMU conversions) that moves nothing.
+# where the thumb sits on the wrist (the ASF-hierarchy conversions) that moves nothing.
 _TABLE: tuple[tuple[str, str, str | None], ...] = (
     ("pelvis", "root", None),
     ("left_pelvis", "lhipjoint", "pelvis"),
@@ -128,8 +129,8 @@ _SWINGS = {
 }
 # The hands: their bone runs out to the fingers (rest +-X) and their twist follows the thumb
 # (rest forward, -Y, palms down) where the thumb sits apart from the hand; a thumb on the hand
-# (the CMU conversions) leaves the forearm's twist: the wrist's rest forward axis, weighted so
-# little that any real thumb outweighs it.
+# (the ASF-hierarchy conversions) leaves the forearm's twist: the wrist's rest forward axis,
+# weighted so little that any real thumb outweighs it.
 _HANDS = {"left": _X, "right": -_X}
 _THUMB_FALLBACK_WEIGHT = 1e-3
 # joint: the joint whose frame it takes (no degrees of freedom, or no bone its positions fix).
