@@ -5,17 +5,17 @@ Each of the 31 joints stands for one ASF bone, placed where a BVH conversion put
 at the bone's start. The 19 canonical joints keep their names, positions and (global) frames;
 ``pelvis`` stands for the ASF ``root`` but stays the hip-joint midpoint. The 12 detail joints:
 
-==================  ===========  ==============================================================
-joint               ASF bone     where the ASF-hierarchy conversions (asf30, mb, hybrid) put it
-==================  ===========  ==============================================================
-left/right_pelvis   l/rhipjoint  on the root: the pelvic bone from the root to the hip
-lower_back          lowerback    on the root, below ``spine`` (ASF upperback)
-lower_neck          lowerneck    on ``chest`` (ASF thorax), below ``neck`` (upperneck)
-left/right_clavicle l/rclavicle  on ``chest``, the collar bone out to the shoulder
-left/right_hand     l/rhand      on the wrist, the hand bone out to the fingers
-left/right_fingers  l/rfingers   the finger bones' base (leaf)
-left/right_thumb    l/rthumb     on the wrist, the thumb's base (leaf, child of the hand)
-==================  ===========  ==============================================================
+===================  ===========  ==============================================================
+joint                ASF bone     where the ASF-hierarchy conversions (asf30, mb, hybrid) put it
+===================  ===========  ==============================================================
+left/right_pelvis    l/rhipjoint  on the root: the pelvic bone from the root to the hip
+lower_back           lowerback    on the root, below ``spine`` (ASF upperback)
+lower_neck           lowerneck    on ``chest`` (ASF thorax), below ``neck`` (upperneck)
+left/right_clavicle  l/rclavicle  on ``chest``, the collar bone out to the shoulder
+left/right_hand      l/rhand      on the wrist, the hand bone out to the fingers
+left/right_fingers   l/rfingers   the finger bones' base (leaf)
+left/right_thumb     l/rthumb     on the wrist, the thumb's base (leaf, child of the hand)
+===================  ===========  ==============================================================
 
 Other families map their own joints of the same role (Daz ``lCollar``, ``lMid1``,
 ``lThumb1``, ...) in the ``[detail]`` table of their preset (presets/skeletons/*.toml).
