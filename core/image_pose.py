@@ -205,9 +205,7 @@ def _query(retriever, points: np.ndarray, k: int, eps: float) -> np.ndarray:
     and 73%, at the same rec_err (benchmarks/IMAGE_RESULTS.md).
     """
     x = normalize_2d(points, retriever.kb.normalisation).reshape(1, -1) @ retriever.basis
-    k = min(int(k), retriever.n_rows)
-    _, rows = retriever.tree.query(x, k=k, eps=eps)
-    return np.asarray(rows, dtype=np.int64).reshape(k)
+    return retriever.nearest_rows(x, min(int(k), retriever.n_rows), eps=eps)[0]
 
 
 def swapped_names(joint_names) -> tuple[str, ...]:

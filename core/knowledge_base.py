@@ -17,6 +17,7 @@ import os
 import shutil
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -31,11 +32,12 @@ from .canonical import (
     symmetric_offsets,
 )
 from .errors import InputError
-from .projection import NORMALISATIONS, camera_grid, normalize_2d, project
+from .parallel import usable_cores
+from .projection import NORMALISATIONS, camera_axes, camera_grid, normalize_2d
 from .skeleton import forward_kinematics
 
 FORMAT = "pose_from_video.kb/1"
-_CHUNK_POSES = 4096
+_CHUNK_POSES = 2048  # poses per projection chunk (F5 x 252 cameras: 20 MB float32)
 
 
 @dataclass(frozen=True)
@@ -167,16 +169,52 @@ def normalised_positions(rotations: np.ndarray, offsets: np.ndarray) -> np.ndarr
 
 
 def project_features(
-    positions: np.ndarray, joint_idx: np.ndarray, cameras: np.ndarray, normalisation: str
+    positions: np.ndarray,
+    joint_idx: np.ndarray,
+    cameras: np.ndarray,
+    normalisation: str,
+    workers: int | None = None,
 ) -> np.ndarray:
-    """Normalised 2D features (n * C, 2 * len(joint_idx)) float32 of poses (n, 19, 3)."""
+    """Normalised 2D features of poses seen by every camera, pose-major.
+
+    Parameters
+    ----------
+    positions : (n, 19, 3) root-relative normalised poses.
+    joint_idx : (F,) the feature set's joints.
+    cameras : (C, 2) azimuth, elevation in degrees.
+    normalisation : a ``projection.normalize_2d`` mode.
+    workers : threads over chunks of poses (default: the usable cores; numpy releases the GIL).
+
+    Returns
+    -------
+    (n * C, 2F) float32, row ``p * C + c`` = pose p seen by camera c, flattened (x0, y0, x1, ...).
+    Orthographic projection is linear, so "rms" and "centre" centre the joints in 3D before
+    projecting (the same as centring each projection) and project one chunk with one matrix
+    product; float32 throughout, like the stored result.
+    """
     n, c, f = positions.shape[0], cameras.shape[0], len(joint_idx)
-    out = np.empty((n * c, 2 * f), dtype=np.float32)
-    for start in range(0, n, _CHUNK_POSES):
+    out = np.empty((n, c, f, 2), dtype=np.float32)
+    axes = camera_axes(cameras[:, 0], cameras[:, 1]).reshape(2 * c, 3).T.astype(np.float32)
+
+    def fill(start: int) -> None:
         stop = min(start + _CHUNK_POSES, n)
-        pts = project(positions[start:stop, joint_idx].astype(np.float64), cameras)
-        out[start * c : stop * c] = normalize_2d(pts, normalisation).reshape(-1, 2 * f)
-    return out
+        pts = positions[start:stop, joint_idx].astype(np.float32)
+        if normalisation != "height":
+            pts = pts - pts.mean(axis=1, keepdims=True)
+        proj = (pts.reshape(-1, 3) @ axes).reshape(stop - start, f, c, 2).transpose(0, 2, 1, 3)
+        if normalisation == "rms":
+            rms = np.sqrt(np.einsum("mcfd,mcfd->mc", proj, proj) / f)
+            np.multiply(proj, 1.0 / np.maximum(rms, 1e-9)[..., None, None], out=out[start:stop])
+        elif normalisation == "centre":
+            out[start:stop] = proj
+        else:
+            out[start:stop] = normalize_2d(proj, normalisation)
+
+    if normalisation not in NORMALISATIONS:
+        raise InputError(f"expected a normalisation of {NORMALISATIONS}, got {normalisation!r}")
+    with ThreadPoolExecutor(max(1, int(workers or usable_cores()))) as pool:
+        list(pool.map(fill, range(0, n, _CHUNK_POSES)))
+    return out.reshape(n * c, 2 * f)
 
 
 def build_knowledge_base(

@@ -15,6 +15,13 @@ orthonormal (Helmert) basis of that subspace; the tree is built on the features 
 query lies outside the subspace is added back to the distances, so they are exact for any query.
 The float64 tree input is filled chunk by chunk (a memory-mapped ``.npy`` is read with plain
 file reads), so the stored float32 features never sit in memory a second time.
+
+The tree holds the rows in *camera-major* order (tree row ``i`` is camera ``i // N``, pose
+``i % N``, N poses), not the stored pose-major order: consecutive tree rows are then consecutive
+frames of one clip seen by one camera, which lie close together in feature space, so the build's
+partitioning passes read memory nearly in order. On 77M F5 rows (300 k poses x 252 cameras) that
+builds the tree 1.6x faster (``benchmarks/RESULTS.md``). :meth:`Retriever.kb_rows` converts tree
+rows back to knowledge-base rows; callers never see the tree order.
 :func:`cached_retriever` keeps the built tree as a pickle beside a saved knowledge base, so a later
 session loads it (0.85 s for the full shared data) instead of building it (10-15 s).
 
@@ -30,6 +37,7 @@ and ``normalisation``.
 import os
 import pickle
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,11 +46,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .parallel import usable_cores
 from .projection import normalize_2d
 
 PRESETS = Path(__file__).resolve().parent.parent / "presets"
 FEATURES_FORMAT = "pose_from_video.features/1"
-TREE_FORMAT = "pose_from_video.kdtree/2"
+TREE_FORMAT = "pose_from_video.kdtree/3"  # /3: camera-major rows
 
 # Measured on 2M x 10 float32 rows (leafsize 16): balanced_tree=False builds ~1.5x faster than
 # True and queries as fast; compact_nodes=False builds ~1.7x faster again (2M: 0.8 s vs 1.3 s,
@@ -226,13 +235,80 @@ def reduced_features(
     return out
 
 
+def _read_rows(features: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """Rows [start, stop) of a 2-D array as a fresh in-memory array (thread-safe).
+
+    A whole memory-mapped ``.npy`` is read with ``os.pread`` (see :func:`_row_chunks`).
+    """
+    path = getattr(features, "filename", None)
+    offset = getattr(features, "offset", None)
+    if not (
+        isinstance(features, np.memmap)
+        and path is not None
+        and offset is not None
+        and features.flags.c_contiguous
+        and os.path.getsize(path) == offset + features.nbytes
+    ):
+        return np.array(features[start:stop])
+    part = np.empty((stop - start, features.shape[1]), dtype=features.dtype)
+    row_bytes = features.shape[1] * features.dtype.itemsize
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        view, done = memoryview(part).cast("B"), 0
+        while done < part.nbytes:
+            got = os.preadv(fd, [view[done:]], int(offset) + start * row_bytes + done)
+            if got <= 0:
+                raise InputError(f"{path}: features file ends early (row {start} of {stop})")
+            done += got
+    finally:
+        os.close(fd)
+    return part
+
+
+def tree_input(
+    features: np.ndarray, basis: np.ndarray, n_cameras: int, workers: int | None = None
+) -> np.ndarray:
+    """The kd-tree's input: ``features @ basis`` in camera-major row order.
+
+    Parameters
+    ----------
+    features : (N * C, 2F) stored pose-major features (row ``p * C + c``).
+    basis : (2F, D) from :func:`feature_basis`.
+    n_cameras : C.
+    workers : threads (default: the cores this process may use); numpy releases the GIL.
+
+    Returns
+    -------
+    (N * C, D) float64, row ``c * N + p`` = stored row ``p * C + c`` in ``basis`` coordinates.
+    """
+    n_rows = len(features)
+    if n_cameras < 1 or n_rows % n_cameras:
+        raise InputError(f"expected a multiple of {n_cameras} rows, got {n_rows}")
+    n_poses = n_rows // n_cameras
+    out = np.empty((n_rows, basis.shape[1]), dtype=np.float64)
+    out3 = out.reshape(n_cameras, n_poses, basis.shape[1])
+    step = max(1, _CHUNK_ROWS // n_cameras)  # poses per chunk
+
+    def fill(p0: int) -> None:
+        p1 = min(p0 + step, n_poses)
+        part = _read_rows(features, p0 * n_cameras, p1 * n_cameras).astype(np.float64)
+        part = part.reshape(p1 - p0, n_cameras, -1)
+        for c in range(n_cameras):  # one product per camera writes its rows in place
+            np.matmul(part[:, c], basis, out=out3[c, p0:p1])
+
+    with ThreadPoolExecutor(max(1, int(workers or usable_cores()))) as pool:
+        list(pool.map(fill, range(0, n_poses, step)))
+    return out
+
+
 def _cached_tree(kb: Any, feature_set: str, leafsize: int, basis: np.ndarray) -> cKDTree:
     features = kb.features[feature_set]
     key = (id(kb), feature_set, leafsize)
     hit = _tree_cache.get(key)
     if hit is not None and hit[0] is features:
         return hit[1]
-    tree = cKDTree(reduced_features(features, basis), leafsize=leafsize, **_TREE_OPTIONS)
+    data = tree_input(features, basis, len(kb.cameras))
+    tree = cKDTree(data, leafsize=leafsize, **_TREE_OPTIONS)
     _remember_tree(key, features, tree)
     return tree
 
@@ -256,9 +332,9 @@ class Retriever:
     ----------
     kb : knowledge base (``cameras``, ``feature_joints``, ``features``, ``normalisation``).
     feature_set : name of the feature set, a key of ``kb.features``.
-    leafsize : kd-tree leaf size. 64 rather than 16: on 77.5M F5 rows (300k poses x 252
-        cameras) the tree takes 6.3 GB instead of 8.1 GB and K=256/4096 queries are as fast
-        (``benchmarks/RESULTS.md``).
+    leafsize : kd-tree leaf size. 128: on 77M F5 rows (300k poses x 252 cameras) the tree
+        peaks at 5.97 GB instead of 6.28 GB (leaf 64) and builds faster, and K=256/4096 queries
+        are as fast on that and on the full shared data (``benchmarks/RESULTS.md``).
     workers : threads per query (``-1``: all cores), passed to ``cKDTree.query``.
 
     Trees are cached per (kb, feature set, leafsize), so a second Retriever on the same
@@ -268,7 +344,7 @@ class Retriever:
     """
 
     def __init__(
-        self, kb: Any, feature_set: str = "F5", leafsize: int = 64, workers: int = 1
+        self, kb: Any, feature_set: str = "F5", leafsize: int = 128, workers: int = 1
     ) -> None:
         if feature_set not in kb.features or feature_set not in kb.feature_joints:
             raise InputError(
@@ -353,8 +429,8 @@ class Retriever:
         reduced = features @ self.basis
         # the part of a query outside the features' subspace adds the same to every distance
         outside = np.sum((features - reduced @ self.basis.T) ** 2, axis=1)
-        distances, rows = self.tree.query(reduced, k=k, workers=self.workers)
-        rows = np.asarray(rows, dtype=np.int64).reshape(m, k)
+        distances, tree_rows = self.tree.query(reduced, k=k, workers=self.workers)
+        rows = self.kb_rows(np.asarray(tree_rows, dtype=np.int64).reshape(m, k))
         distances = np.asarray(distances, dtype=np.float64).reshape(m, k)
         distances = np.sqrt(distances**2 + outside[:, None])
         return Neighbours(
@@ -365,6 +441,28 @@ class Retriever:
             feature_set=np.full(m, self.feature_set, dtype=object),
             valid=np.ones(m, dtype=bool),
         )
+
+    def kb_rows(self, tree_rows: np.ndarray) -> np.ndarray:
+        """Knowledge-base rows (pose * C + camera) of tree rows (camera * N + pose), any shape."""
+        tree_rows = np.asarray(tree_rows, dtype=np.int64)
+        n_poses = self.n_rows // self.n_cameras
+        return (tree_rows % n_poses) * self.n_cameras + tree_rows // n_poses
+
+    def tree_rows(self, kb_rows: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`kb_rows`."""
+        kb_rows = np.asarray(kb_rows, dtype=np.int64)
+        n_poses = self.n_rows // self.n_cameras
+        return (kb_rows % self.n_cameras) * n_poses + kb_rows // self.n_cameras
+
+    def nearest_rows(self, reduced: np.ndarray, k: int, eps: float = 0.0) -> np.ndarray:
+        """(M, k) knowledge-base rows nearest to queries already in ``basis`` coordinates.
+
+        ``eps`` is scipy's approximate-search factor; no distances are returned.
+        """
+        reduced = np.atleast_2d(np.asarray(reduced, dtype=np.float64))
+        k = _validate_k(k, self.n_rows, self.feature_set)
+        _, tree_rows = self.tree.query(reduced, k=k, eps=eps, workers=self.workers)
+        return self.kb_rows(np.asarray(tree_rows, dtype=np.int64).reshape(len(reduced), k))
 
     def save_tree(self, path: str | Path) -> None:
         """Pickle the kd-tree (with its data) so a later session can skip the build.
@@ -405,12 +503,14 @@ class Retriever:
         features = kb.features[feature_set]
         basis = feature_basis(len(kb.feature_joints[feature_set]), kb.normalisation)
         sample = np.unique(np.linspace(0, len(features) - 1, 1000).astype(np.int64))
+        n_cameras = len(kb.cameras)
+        same_shape = tuple(payload["shape"]) == features.shape and tree.n == len(features)
+        if same_shape:  # tree rows are camera-major (see the module docstring)
+            at = (sample % n_cameras) * (len(features) // n_cameras) + sample // n_cameras
         if (
-            tuple(payload["shape"]) != features.shape
+            not same_shape
             or not np.array_equal(payload["basis"], basis)
-            or not np.allclose(
-                tree.data[sample], reduced_features(features[sample], basis), 0, 1e-9
-            )
+            or not np.allclose(tree.data[at], reduced_features(features[sample], basis), 0, 1e-9)
         ):
             raise InputError(
                 f"{path.name}: expected a tree built from features {feature_set!r} of shape "
@@ -425,7 +525,7 @@ def cached_retriever(
     kb: Any,
     folder: str | Path,
     feature_set: str = "F5",
-    leafsize: int = 64,
+    leafsize: int = 128,
     workers: int = 1,
     save: bool = True,
 ) -> Retriever:

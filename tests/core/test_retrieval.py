@@ -17,6 +17,7 @@ from core.retrieval import (
     load_feature_sets,
     query_tracks,
     reduced_features,
+    tree_input,
 )
 
 JOINTS = (
@@ -328,7 +329,7 @@ def test_cached_retriever_writes_the_tree_once_then_loads_it(kb, tmp_path, monke
         meta={"inputs_digest": "0123456789abcdef0123"},
     )
     built = cached_retriever(view, tmp_path, "F5")
-    assert [p.name for p in tmp_path.iterdir()] == ["tree_F5_leaf64_0123456789abcdef.pkl"]
+    assert [p.name for p in tmp_path.iterdir()] == ["tree_F5_leaf128_0123456789abcdef.pkl"]
     clear_tree_cache()
 
     def no_build(*args, **kwargs):
@@ -339,3 +340,31 @@ def test_cached_retriever_writes_the_tree_once_then_loads_it(kb, tmp_path, monke
     pts = rng.normal(size=(6, 5, 2))
     np.testing.assert_array_equal(loaded.query(pts, 8).rows, built.query(pts, 8).rows)
     clear_tree_cache()
+
+
+def test_tree_rows_are_camera_major_and_map_back_to_kb_rows(kb, tmp_path):
+    feats = kb.features["F5"]
+    n_cameras = len(kb.cameras)
+    n_poses = len(feats) // n_cameras
+    basis = feature_basis(5, "rms")
+    np.save(tmp_path / "f.npy", feats)
+    mapped = np.load(tmp_path / "f.npy", mmap_mode="r")
+    want = (feats.astype(np.float64) @ basis).reshape(n_poses, n_cameras, -1)
+    for workers in (1, 2):
+        got = tree_input(mapped, basis, n_cameras, workers=workers)
+        np.testing.assert_allclose(
+            got.reshape(n_cameras, n_poses, -1), want.transpose(1, 0, 2), atol=1e-12
+        )
+    r = Retriever(kb, "F5")
+    rows = np.arange(len(feats))
+    np.testing.assert_array_equal(r.kb_rows(r.tree_rows(rows)), rows)
+    np.testing.assert_allclose(r.tree.data[r.tree_rows(rows)], want.reshape(len(feats), -1))
+    # nearest_rows (used by the image solver) answers in knowledge-base rows too
+    pose, cam = 37, 5
+    query = want[pose, cam][None]
+    assert r.nearest_rows(query, 1)[0, 0] == pose * n_cameras + cam
+
+
+def test_tree_input_rejects_rows_that_are_not_whole_poses(kb):
+    with pytest.raises(InputError, match=r"expected a multiple of 7 rows, got"):
+        tree_input(kb.features["F5"][:-1], feature_basis(5, "rms"), 7)
