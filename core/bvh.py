@@ -74,6 +74,40 @@ class BvhFile:
         starts = stops - np.array([len(c) for c in self.channels])
         return [slice(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
 
+    def subset(self, names) -> "BvhFile":
+        """The file cut down to the joints ``names`` and their ancestors, in file order.
+
+        Every kept joint moves exactly as in the whole file (a joint's pose depends on its
+        ancestors only), at the cost of the kept joints: a loader that needs 25 of iClone's 141
+        joints converts those 25. Raises InputError for names not in the file.
+        """
+        skel = self.skeleton
+        index = {n: j for j, n in enumerate(skel.names)}
+        unknown = [n for n in names if n not in index]
+        if unknown:
+            raise InputError(f"{self.path}: expected joints of the file, got unknown {unknown}")
+        keep = np.zeros(skel.n_joints, dtype=bool)
+        for n in names:
+            j = index[n]
+            while j >= 0 and not keep[j]:
+                keep[j] = True
+                j = int(skel.parents[j])
+        kept = np.flatnonzero(keep)
+        new_index = np.full(skel.n_joints, -1, dtype=np.int64)
+        new_index[kept] = np.arange(kept.size)
+        parents = np.where(skel.parents[kept] >= 0, new_index[skel.parents[kept]], -1)
+        slices = self.column_slices()
+        columns = np.concatenate(
+            [np.arange(slices[j].start, slices[j].stop) for j in kept] + [np.zeros(0, int)]
+        )
+        return BvhFile(
+            Skeleton(tuple(skel.names[j] for j in kept), parents, skel.offsets[kept]),
+            tuple(self.channels[j] for j in kept),
+            self.values[:, columns],
+            self.frame_time,
+            self.path,
+        )
+
 
 def read_bvh(path: str | Path) -> BvhFile:
     """Read a BVH file.
@@ -408,8 +442,9 @@ def motion_from_bvh(bvh: BvhFile, name: str | None = None, add_offsets: bool = F
     """
     skel = bvh.skeleton
     f, j = bvh.n_frames, skel.n_joints
-    rotations = quat.identity((f, j))
     translations = np.broadcast_to(skel.offsets, (f, j, 3)).copy()
+    # Joints with the same rotation axes (e.g. every "ZXY" joint) are converted in one pass.
+    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     for joint, (names, cols) in enumerate(zip(bvh.channels, bvh.column_slices(), strict=True)):
         block = bvh.values[:, cols]
         rot = [k for k, c in enumerate(names) if c in ROTATION_CHANNELS]
@@ -418,20 +453,32 @@ def motion_from_bvh(bvh: BvhFile, name: str | None = None, add_offsets: bool = F
                 axis = _AXIS[c[0]]
                 base = skel.offsets[joint, axis] if add_offsets else 0.0
                 translations[:, joint, axis] = base + block[:, k]
-        if not rot:
-            continue
-        order = "".join(names[k][0] for k in rot)
-        if len(rot) == 3 and order[0] != order[1] and order[1] != order[2]:
-            rotations[:, joint] = quat.from_euler(block[:, rot], order)
-        else:
-            q = quat.identity((f,))
-            for k in rot:
-                axis = np.zeros(3)
-                axis[_AXIS[names[k][0]]] = 1.0
-                q = quat.multiply(q, quat.from_axis_angle(axis, np.radians(block[:, k])))
-            rotations[:, joint] = q
+        if rot:
+            joints, columns = groups.setdefault("".join(names[k][0] for k in rot), ([], []))
+            joints.append(joint)
+            columns.append([cols.start + k for k in rot])
+    rotations = quat.identity((f, j))
+    for axes, (joints, columns) in groups.items():
+        rotations[:, joints] = _quat_from_axis_angles(axes, np.radians(bvh.values[:, columns]))
     meta = {"source": bvh.path, "format": "bvh"}
     return Motion(skel, rotations, translations, 1.0 / bvh.frame_time, _stem(bvh, name), meta)
+
+
+def _quat_from_axis_angles(axes: str, angles: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) of rotations about ``axes`` (e.g. "ZXY") by ``angles`` (...,
+    len(axes)) radians, composed in that order: "ZXY" gives Rz @ Rx @ Ry.
+
+    The product of elementary quaternions, bit for bit what scipy's ``Rotation.from_euler``
+    gives for intrinsic angles, without its per-rotation overhead (2 us per rotation).
+    """
+    half = 0.5 * angles
+    q = None
+    for k, a in enumerate(axes):
+        e = np.zeros(half.shape[:-1] + (4,))
+        e[..., 0] = np.cos(half[..., k])
+        e[..., 1 + _AXIS[a]] = np.sin(half[..., k])
+        q = e if q is None else quat.multiply(q, e)
+    return q
 
 
 def _stem(bvh: BvhFile, name: str | None) -> str:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .bvh import BvhFile, motion_from_bvh, read_bvh
 from .canonical import CANONICAL_JOINTS, CanonicalClip, canonical_clip_from_positions
 from .canonical_detail import (
     CANONICAL_INDEX,
@@ -50,9 +51,11 @@ class SkeletonPreset:
     root_position_relative: bool = False  # root position channels add to the root OFFSET
     detail: dict = field(default_factory=dict)  # detail joint -> source spec (31-joint loads)
 
-    def source_joints(self) -> set[str]:
+    def source_joints(self, detail: bool = False) -> set[str]:
+        """Source joint names the ``[joints]`` table (and with ``detail`` the ``[detail]``
+        table) reads."""
         names = set()
-        for spec in self.joints.values():
+        for spec in list(self.joints.values()) + (list(self.detail.values()) if detail else []):
             if isinstance(spec, str):
                 names.add(spec)
             else:
@@ -151,14 +154,26 @@ def motion_yup_from_zup(motion: Motion) -> Motion:
 
 def read_source(path: Path, root_position_relative: bool = False) -> Motion:
     """Read a BVH or DeepMimic JSON motion in its own units and axes."""
-    path = Path(path)
-    if path.suffix.lower() == ".bvh":
-        from .bvh import motion_from_bvh, read_bvh
+    return _source_motion(_read_raw(Path(path)), root_position_relative)
 
-        return motion_from_bvh(read_bvh(path), add_offsets=root_position_relative)
+
+def _read_raw(path: Path) -> BvhFile | Motion:
+    """A BVH file as read (channels not yet turned into rotations), a DeepMimic file's Motion."""
+    if path.suffix.lower() == ".bvh":
+        return read_bvh(path)
     from .deepmimic import read_deepmimic
 
     return read_deepmimic(path)
+
+
+def _source_motion(raw: BvhFile | Motion, root_position_relative: bool, keep=None) -> Motion:
+    """The Motion of a ``_read_raw`` result; for a BVH file only the joints whose names (without
+    namespace) are in ``keep`` and their ancestors when ``keep`` is given."""
+    if isinstance(raw, Motion):
+        return raw
+    if keep is not None:
+        raw = raw.subset([n for n in raw.skeleton.names if strip_namespace(n) in keep])
+    return motion_from_bvh(raw, add_offsets=root_position_relative)
 
 
 def canonical_positions(positions: np.ndarray, joint_names, preset: SkeletonPreset) -> np.ndarray:
@@ -328,20 +343,20 @@ def load_clip(
     """
     path = Path(path)
     presets = presets if presets is not None else load_skeleton_presets()
-    motion = read_source(path)
+    raw = _read_raw(path)
     if preset is not None:
         if preset not in presets:
             raise InputError(f"expected a preset of {sorted(presets)}, got {preset!r}")
         chosen = presets[preset]
     else:
         try:
-            chosen = detect_preset(motion.skeleton.names, presets)
+            chosen = detect_preset(raw.skeleton.names, presets)
         except InputError as e:
             raise InputError(f"{path.name}: {e}") from None
     if detail:
         require_detail(chosen, path.name)
-    if chosen.root_position_relative:
-        motion = read_source(path, root_position_relative=True)
+    # Only the joints the preset reads: the rest (fingers, face, twist bones) cannot change them.
+    motion = _source_motion(raw, chosen.root_position_relative, chosen.source_joints(detail))
     src_fps = nominal_fps(motion.fps)
     for pattern, value in chosen.fps_overrides.items():
         if fnmatch.fnmatch(path.name, pattern):
