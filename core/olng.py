@@ -185,15 +185,19 @@ class OnlineLazyNeighbourhoodGraph:
         self._back = _pose_back_table(clip, frame, self.max_step)
         adjacency = camera_adjacency(kb.cameras)
         degree = adjacency.sum(axis=1)
-        table = np.full((self.n_cameras, int(degree.max())), -1, dtype=np.int64)
+        # Padded with a dummy camera C that no node has, so a padded entry finds no node.
+        table = np.full((self.n_cameras, int(degree.max())), self.n_cameras, dtype=np.int32)
         for c in range(self.n_cameras):  # C is small (a few hundred)
             table[c, : degree[c]] = np.flatnonzero(adjacency[c])
         self._camera_neighbours = table
         # Direct-address lookup of the previous frame's nodes (no hashing, no sorting):
         # group_of_pose[h] = a previous-frame node index j with pose h (-1: pose absent), and
-        # node_of_slot[j * C + c] = the previous-frame node with pose h_j and camera c.
-        self._group_of_pose = np.full(self.n_poses, -1, dtype=np.int64)
-        self._node_of_slot = np.full(1, -1, dtype=np.int64)
+        # node_of_slot[j * (C + 1) + c] = the previous-frame node with pose h_j and camera c.
+        # Both end in entries that stay -1: index -1 (no pose) reads group -1, and group -1
+        # reads slots -(C + 1)..-1, the last C + 1 entries, which no node ever fills.
+        self._stride = self.n_cameras + 1
+        self._group_of_pose = np.full(self.n_poses + 1, -1, dtype=np.int32)
+        self._node_of_slot = np.full(self._stride, -1, dtype=np.int32)
         self._prev_poses = np.empty(0, dtype=np.int64)
         self._prev_slots = np.empty(0, dtype=np.int64)
         self.reset()
@@ -298,11 +302,11 @@ class OnlineLazyNeighbourhoodGraph:
         k = len(poses)
         self._group_of_pose[self._prev_poses] = -1
         self._node_of_slot[self._prev_slots] = -1
-        if len(self._node_of_slot) < k * self.n_cameras + 1:
-            self._node_of_slot = np.full(k * self.n_cameras + 1, -1, dtype=np.int64)
+        if len(self._node_of_slot) < (k + 1) * self._stride:
+            self._node_of_slot = np.full((k + 1) * self._stride, -1, dtype=np.int32)
         nodes = np.arange(k)
         self._group_of_pose[poses] = nodes  # duplicates: the last write names the group
-        slots = self._group_of_pose[poses] * self.n_cameras + cameras
+        slots = self._group_of_pose[poses] * self._stride + cameras
         self._node_of_slot[slots] = nodes
         self._prev_poses, self._prev_slots = poses, slots
         self._rings = rings
@@ -322,13 +326,11 @@ class OnlineLazyNeighbourhoodGraph:
         (K,) the best predecessor's path cost without its oldest ring entry (inf if none), and
         (K,) its node index in the previous frame (-1 if none).
         """
-        back = self._back[:, poses]  # (S, K) pose s clip frames earlier, -1 if none
-        group = np.where(back >= 0, self._group_of_pose[back], -1)
-        nbrs = self._camera_neighbours[cameras]  # (K, D), -1 padded
-        slots = group[:, :, None] * self.n_cameras + nbrs[None]  # (S, K, D)
-        absent = len(self._node_of_slot) - 1  # always -1
-        slots = np.where((group[:, :, None] >= 0) & (nbrs[None] >= 0), slots, absent)
-        node = self._node_of_slot[slots].transpose(1, 0, 2).reshape(len(poses), -1)
+        back = self._back[:, poses].T  # (K, S) pose s clip frames earlier, -1 if none
+        group = self._group_of_pose[back]  # (K, S), -1: not among the previous nodes
+        nbrs = self._camera_neighbours[cameras]  # (K, D), padded with the dummy camera
+        slots = group[:, :, None] * self._stride + nbrs[:, None, :]  # (K, S, D)
+        node = self._node_of_slot[slots].reshape(len(poses), -1)  # -1 where none
         value = self._tails[node]
         j = value.argmin(axis=1)
         rows = np.arange(len(poses))
