@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from .errors import InputError
+from .parallel import usable_cores
 
 
 def _kb_build(args: argparse.Namespace) -> int:
@@ -35,7 +36,9 @@ def _kb_build(args: argparse.Namespace) -> int:
     )
     t0 = time.perf_counter()
     files = discover_mocap(args.mocap)
-    clips, skipped = load_library(args.mocap, fps=settings.fps, exclude=settings.exclude)
+    clips, skipped = load_library(
+        args.mocap, fps=settings.fps, exclude=settings.exclude, workers=args.workers
+    )
     t_load = time.perf_counter() - t0
 
     def progress(fraction: float, message: str) -> None:
@@ -268,6 +271,16 @@ def _evaluate_image(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m core``."""
     p = argparse.ArgumentParser(prog="python -m core", description=__doc__.splitlines()[0])
@@ -290,6 +303,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="globs on path, file name, clip id (cmu_02_01) or subject (cmu_02)",
     )
     b.add_argument("--normalisation", default="rms", choices=["rms", "height", "centre"])
+    b.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=usable_cores(),
+        help="processes loading MoCap files at once (default: the usable cores)",
+    )
     b.add_argument("--progress", action="store_true", help="progress lines on stderr")
     b.set_defaults(func=_kb_build)
     i = kb_sub.add_parser("info", help="print a knowledge base's summary as JSON")

@@ -406,7 +406,7 @@ def _looks_like_deepmimic(path: Path) -> bool:
 
 
 def load_library(
-    paths, fps: float = 30.0, exclude=(), detail: bool = False
+    paths, fps: float = 30.0, exclude=(), detail: bool = False, workers: int = 1
 ) -> tuple[list[CanonicalClip] | list[DetailedClip], list]:
     """Load every clip under ``paths``; returns (clips, skipped) with skipped = [(path, reason)].
 
@@ -414,17 +414,67 @@ def load_library(
     excluded files are listed in skipped with reason "excluded". With ``detail`` the clips are
     DetailedClips (31 joints) and files of a family without the detail are skipped, the reason
     naming the missing joints.
+
+    ``workers`` is how many files load at once. 1, the default, loads them one after another in
+    this process: safe anywhere, Blender included. More starts that many worker processes
+    ("spawn": fresh interpreters, the caller is never forked), for command-line tools
+    (``python -m core kb build --workers N``) and scripts whose top level is guarded by
+    ``if __name__ == "__main__"``; not inside Blender, whose executable is not a Python. Clips,
+    their order and the skipped list are the same for any number of workers.
     """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"expected workers a whole number >= 1, got {workers!r}")
     presets = load_skeleton_presets()
+    files = discover_mocap(paths)
+    outcomes = [(None, "excluded")] * len(files)  # (clip or None, reason) per file
+    todo = [i for i, f in enumerate(files) if not _excluded(f, exclude)]
+    loaded = _load_files([files[i] for i in todo], fps, detail, presets, workers)
+    for i, outcome in zip(todo, loaded, strict=True):
+        outcomes[i] = outcome
     clips, skipped = [], []
-    for f in discover_mocap(paths):
-        info = clip_info(f)
-        keys = (str(f), f.name, f.stem, info["clip_id"], info["subject"])
-        if any(fnmatch.fnmatch(k, pat) for pat in exclude for k in keys):
-            skipped.append((str(f), "excluded"))
-            continue
-        try:
-            clips.append(load_clip(f, fps=fps, presets=presets, detail=detail))
-        except InputError as e:
-            skipped.append((str(f), str(e)))
+    for f, (clip, reason) in zip(files, outcomes, strict=True):
+        if clip is None:
+            skipped.append((str(f), reason))
+        else:
+            clips.append(clip)
     return clips, skipped
+
+
+def _excluded(path: Path, exclude) -> bool:
+    info = clip_info(path)
+    keys = (str(path), path.name, path.stem, info["clip_id"], info["subject"])
+    return any(fnmatch.fnmatch(k, pat) for pat in exclude for k in keys)
+
+
+def _load_outcome(path: Path, fps: float, detail: bool, presets: dict) -> tuple:
+    """(clip, "") for a clip that loads, (None, the reason) for a file load_clip refuses."""
+    try:
+        return load_clip(path, fps=fps, presets=presets, detail=detail), ""
+    except InputError as e:
+        return None, str(e)
+
+
+def _load_files(files: list[Path], fps: float, detail: bool, presets: dict, workers: int) -> list:
+    """``_load_outcome`` of each file, in order; by ``workers`` spawned processes if > 1."""
+    if workers == 1 or len(files) < 2:
+        return [_load_outcome(f, fps, detail, presets) for f in files]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    # Largest files first, so that no long file starts last while the other workers idle.
+    sizes = [f.stat().st_size for f in files]
+    order = sorted(range(len(files)), key=lambda i: -sizes[i])
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(min(workers, len(files)), mp_context=context)
+    try:
+        futures = {i: pool.submit(_load_outcome, files[i], fps, detail, presets) for i in order}
+        return [futures[i].result() for i in range(len(files))]
+    except BrokenProcessPool as e:
+        raise RuntimeError(
+            f"expected {workers} MoCap loading processes to run, got them stopped abruptly: a "
+            "script run without 'if __name__ == \"__main__\":' re-runs in every worker (or "
+            "memory ran out); load with workers=1"
+        ) from e
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)

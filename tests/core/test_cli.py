@@ -109,3 +109,25 @@ def test_usage_errors_exit_2(capsys):
         main(["kb", "build", "--out", "x"])
     assert e.value.code == 2
     assert "--mocap" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("workers", ["0", "two"])
+def test_kb_build_workers_must_be_a_whole_number_of_at_least_one(workers: str, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["kb", "build", "--mocap", "x", "--out", "y", "--workers", workers])
+    assert e.value.code == 2
+    assert f"expected a whole number >= 1, got '{workers}'" in capsys.readouterr().err
+
+
+@needs_data
+def test_kb_build_loads_the_same_library_with_one_or_two_workers(tmp_path: Path, capsys):
+    argv = ["kb", "build", "--mocap", str(WALK), str(BANDAI), "--az-step", "90", "--el-step"]
+    for workers in ("1", "2"):
+        out = ["--out", str(tmp_path / workers), "--workers", workers]
+        code, stdout, _ = _run(capsys, argv + ["90"] + out)
+        assert code == 0
+        assert json.loads(stdout)["n_poses"] == 39 + 195
+    for name in ("positions.npy", "rotations.npy", "features_F5.npy", "clip_of_pose.npy"):
+        np.testing.assert_array_equal(
+            np.load(tmp_path / "2" / name), np.load(tmp_path / "1" / name)
+        )

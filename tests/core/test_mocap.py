@@ -264,6 +264,56 @@ def test_bad_files_are_skipped_with_their_names(tmp_path: Path):
     assert reasons["bad_dm.txt"] == "bad_dm.txt, frame 0: expected 44 columns, got 3"
 
 
+@needs_data
+def test_worker_processes_give_the_sequential_load(tmp_path: Path):
+    # One file of every family (one excluded), a broken file and a foreign skeleton: every
+    # clip, its order and every skip reason as when the files load one after another.
+    (tmp_path / "broken.bvh").write_text(_tiny_bvh()[:150])
+    (tmp_path / "robot.bvh").write_text(_tiny_bvh("Base", "Arm"))
+    paths = [DATA / rel for rel, _, _ in FAMILIES.values()] + [tmp_path]
+    exclude = ["cmu_102_01"]
+    one, skipped_one = load_library(paths, fps=60.0, exclude=exclude)
+    two, skipped_two = load_library(paths, fps=60.0, exclude=exclude, workers=3)
+    assert len(one) == len(FAMILIES) - 1
+    assert skipped_two == skipped_one
+    assert [Path(p).name for p, _ in skipped_one] == ["102_01.bvh", "broken.bvh", "robot.bvh"]
+    assert skipped_one[0][1] == "excluded"
+    assert skipped_one[2][1].startswith("robot.bvh: expected a skeleton of a known family")
+    assert [c.name for c in two] == [c.name for c in one]
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(b.positions, a.positions)
+        np.testing.assert_array_equal(b.global_rotations, a.global_rotations)
+        np.testing.assert_array_equal(b.offsets, a.offsets)
+        assert (b.fps, b.meta) == (a.fps, a.meta)
+
+
+@pytest.mark.parametrize("workers", [0, -2, 1.5, True])
+def test_workers_must_be_a_whole_number_of_at_least_one(tmp_path: Path, workers):
+    with pytest.raises(InputError, match=rf"expected workers a whole number >= 1, got {workers}"):
+        load_library([tmp_path], workers=workers)
+
+
+@needs_data
+def test_a_clip_loads_only_the_joints_its_preset_reads():
+    # iClone files carry 141 joints (fingers, face, twist bones), the preset reads 25 of them:
+    # the subset moves exactly as those joints of the whole file.
+    from core.bvh import motion_from_bvh, read_bvh
+
+    rel = FAMILIES["iclone"][0]
+    bvh = read_bvh(DATA / rel)
+    preset = _presets()["iclone_cc"]
+    names = sorted(preset.source_joints())
+    part = bvh.subset(names)
+    assert set(names) <= set(part.skeleton.names)
+    assert part.skeleton.n_joints < bvh.skeleton.n_joints / 3
+    full = motion_from_bvh(bvh, add_offsets=True).positions()
+    cut = motion_from_bvh(part, add_offsets=True).positions()
+    idx = [bvh.skeleton.index(n) for n in part.skeleton.names]
+    np.testing.assert_array_equal(cut, full[:, idx])
+    with pytest.raises(InputError, match=r"05_16\.bvh: expected joints of the file, got unknown"):
+        bvh.subset(["Hips", "tail"])
+
+
 def test_missing_path_raises(tmp_path: Path):
     with pytest.raises(
         InputError, match="expected a MoCap file or folder, got missing path .*nope"
