@@ -295,8 +295,8 @@ def test_workers_must_be_a_whole_number_of_at_least_one(tmp_path: Path, workers)
 
 @needs_data
 def test_a_clip_loads_only_the_joints_its_preset_reads():
-    # iClone files carry 141 joints (fingers, face, twist bones), the preset reads 25 of them:
-    # the subset moves exactly as those joints of the whole file.
+    # iClone files carry 141 joints (fingers, face, twist bones); the preset reads 25 of them,
+    # 27 with their ancestors, and those move exactly as in the whole file.
     from core.bvh import motion_from_bvh, read_bvh
 
     rel = FAMILIES["iclone"][0]
@@ -305,7 +305,7 @@ def test_a_clip_loads_only_the_joints_its_preset_reads():
     names = sorted(preset.source_joints())
     part = bvh.subset(names)
     assert set(names) <= set(part.skeleton.names)
-    assert part.skeleton.n_joints < bvh.skeleton.n_joints / 3
+    assert (bvh.skeleton.n_joints, part.skeleton.n_joints) == (141, 27)
     full = motion_from_bvh(bvh, add_offsets=True).positions()
     cut = motion_from_bvh(part, add_offsets=True).positions()
     idx = [bvh.skeleton.index(n) for n in part.skeleton.names]
