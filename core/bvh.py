@@ -8,6 +8,7 @@ conversion (Y up, centimetres, ...) is not done here but in ``core/mocap.py``.
 
 import re
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -370,7 +371,8 @@ def _parse_motion_values(
 ) -> np.ndarray:
     """The MOTION numbers as (n_frames, n_channels), cut into rows by counting."""
     block = lines[first:]
-    counts = np.fromiter((len(s.split()) for s in block), dtype=np.int64, count=len(block))
+    rows = [s.split() for s in block]  # split once: the counts and the numbers both come from it
+    counts = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
     expected = n_frames * n_channels
     total = int(counts.sum())
     too_long = np.flatnonzero(counts > n_channels)
@@ -394,15 +396,14 @@ def _parse_motion_values(
             f"{what}: expected {n_frames} frames x {n_channels} channels = {expected} "
             f"values, got {total}",
         )
-    text = "\n".join(block)
     try:
-        values = np.array(text.split(), dtype=np.float64)
+        values = np.array(list(chain.from_iterable(rows)), dtype=np.float64)
     except ValueError:
         values = None
     bad = None
     if values is None:
-        for k, s in enumerate(block):
-            for w in s.split():
+        for k, words in enumerate(rows):
+            for w in words:
                 try:
                     float(w)
                 except ValueError:
