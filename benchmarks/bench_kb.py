@@ -37,6 +37,7 @@ from core.knowledge_base import (  # noqa: E402
 )
 from core.mocap import load_clip, load_library  # noqa: E402
 from core.olng import select_neighbours  # noqa: E402
+from core.parallel import usable_cores  # noqa: E402
 from core.retrieval import Retriever, clear_tree_cache  # noqa: E402
 from core.synthetic import synthesize_tracks  # noqa: E402
 
@@ -66,7 +67,8 @@ def folder_bytes(folder: Path) -> int:
 def stage_build(work: Path, scale: bool) -> dict:
     fps = 120.0 if scale else 30.0
     t0 = time.perf_counter()
-    clips, skipped = load_library([DATA], fps=fps, exclude=(HELD_OUT,))
+    # as `python -m core kb build` does by default: one worker process per usable core
+    clips, skipped = load_library([DATA], fps=fps, exclude=(HELD_OUT,), workers=usable_cores())
     out = {"load_s": time.perf_counter() - t0, "load_peak_gb": peak_gb()}
     n = sum(c.n_frames for c in clips)
     out.update(n_clips_all=len(clips), n_poses_all=n)
@@ -236,7 +238,8 @@ def report(r: dict, scale: bool, leafsize: int) -> str:
         f"F5, leafsize {leafsize}",
         f"{time.strftime('%Y-%m-%d')}, {machine()}",
         f"library: {r['n_clips']} of {r['n_clips_all']} clips loaded ({r['n_poses_all']:,} poses)"
-        f" at {r['fps']:g} Hz, mirror {r['mirror']}, held out {HELD_OUT}",
+        f" at {r['fps']:g} Hz by {usable_cores()} worker processes (peak RSS: the parent's),"
+        f" mirror {r['mirror']}, held out {HELD_OUT}",
         "",
         "| stage | seconds | peak RSS GB |",
         "|---|---:|---:|",
@@ -250,8 +253,9 @@ def report(r: dict, scale: bool, leafsize: int) -> str:
         "",
         f"KB on disk {r['bytes_on_disk'] / 1e9:.2f} GB; tree pickle {r['tree_bytes'] / 1e9:.2f} GB"
         f" ({r['tree_nodes']:,} nodes)",
-        f"KB build + kd-tree: {r['build_s'] + r['tree_s']:.1f} s (+ library load "
-        f"{r['load_s']:.1f} s); peak RSS max(build, tree) "
+        f"KB build + kd-tree: {r['build_s'] + r['tree_s']:.1f} s; from the MoCap files (library "
+        f"load + KB build + kd-tree): {r['load_s'] + r['build_s'] + r['tree_s']:.1f} s; "
+        "peak RSS max(build, tree) "
         f"{max(r['build_peak_gb'], r['save_peak_gb'], r['tree_peak_gb']):.2f} GB",
     ]
     if scale:
