@@ -86,7 +86,9 @@ class BvhFile:
         index = {n: j for j, n in enumerate(skel.names)}
         unknown = [n for n in names if n not in index]
         if unknown:
-            raise InputError(f"{self.path}: expected joints of the file, got unknown {unknown}")
+            raise InputError(
+                f"{Path(self.path).name}: expected joints of the file, got unknown {unknown}"
+            )
         keep = np.zeros(skel.n_joints, dtype=bool)
         for n in names:
             j = index[n]

@@ -7,6 +7,7 @@ units become metres. Families are data presets in ``presets/skeletons/*.toml``.
 
 import csv
 import fnmatch
+import numbers
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -422,13 +423,13 @@ def load_library(
     ``if __name__ == "__main__"``; not inside Blender, whose executable is not a Python. Clips,
     their order and the skipped list are the same for any number of workers.
     """
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
         raise InputError(f"expected workers a whole number >= 1, got {workers!r}")
     presets = load_skeleton_presets()
     files = discover_mocap(paths)
     outcomes = [(None, "excluded")] * len(files)  # (clip or None, reason) per file
     todo = [i for i, f in enumerate(files) if not _excluded(f, exclude)]
-    loaded = _load_files([files[i] for i in todo], fps, detail, presets, workers)
+    loaded = _load_files([files[i] for i in todo], fps, detail, presets, int(workers))
     for i, outcome in zip(todo, loaded, strict=True):
         outcomes[i] = outcome
     clips, skipped = [], []

@@ -287,10 +287,36 @@ def test_worker_processes_give_the_sequential_load(tmp_path: Path):
         assert (b.fps, b.meta) == (a.fps, a.meta)
 
 
-@pytest.mark.parametrize("workers", [0, -2, 1.5, True])
+@pytest.mark.parametrize("workers", [0, -2, 1.5, True, "2"])
 def test_workers_must_be_a_whole_number_of_at_least_one(tmp_path: Path, workers):
-    with pytest.raises(InputError, match=rf"expected workers a whole number >= 1, got {workers}"):
+    with pytest.raises(InputError, match=rf"expected workers a whole number >= 1, got {workers!r}"):
         load_library([tmp_path], workers=workers)
+
+
+def test_workers_in_an_unguarded_script_fail_with_advice(tmp_path: Path):
+    # A spawned worker imports the main script again: without the __main__ guard it starts
+    # workers of its own and dies, which the loader reports as such instead of hanging.
+    import subprocess
+    import sys
+
+    for name in ("a.bvh", "b.bvh"):
+        (tmp_path / name).write_text(_tiny_bvh("Base", "Arm"))
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        f"from core.mocap import load_library\nload_library([{str(tmp_path)!r}], workers=2)\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    run = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+        timeout=120,
+    )
+    assert run.returncode != 0
+    assert "RuntimeError: expected 2 MoCap loading processes to run, got them stopped" in run.stderr
+    assert "load with workers=1" in run.stderr
 
 
 @needs_data
