@@ -49,6 +49,9 @@ class SolverConfig:
     max_nfev: int = 30
     ftol: float = 1e-8  # least_squares' relative cost-change tolerance (its default)
     xtol: float = 1e-8  # least_squares' relative step tolerance (its default)
+    weight_power: float = 1.0  # neighbour weights: eq. 5.5's to this power (> 1: sharper)
+    warm_start: str = "previous"  # LM start: "previous" result or the "best" of a few (_start)
+    x_scale: str | float = 1.0  # least_squares' x_scale: 1.0 or "jac" (MINPACK's own scaling)
     weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(0.3, 0.2, 0.1, 0.07))
     focal_px: float | None = None  # None: 1.2 x image width (about a 45 degree lens)
     scale: float | None = None  # a known pixels-per-metre scale
@@ -96,7 +99,22 @@ def load_solver_config(name_or_path: str) -> SolverConfig:
         raise InputError(f"{path.name}: unknown solver settings {unknown}")
     if d.get("variant", "ch5") not in ("ch4", "ch5"):
         raise InputError(f"{path.name}: expected variant ch4 or ch5, got {d['variant']!r}")
+    if d.get("warm_start", "previous") not in ("previous", "best"):
+        raise InputError(
+            f"{path.name}: expected warm_start previous or best, got {d['warm_start']!r}"
+        )
+    xs = d.get("x_scale", 1.0)
+    if xs != "jac" and not _positive_number(xs):
+        raise InputError(f"{path.name}: expected x_scale 'jac' or a number > 0, got {xs!r}")
+    if not _positive_number(d.get("weight_power", 1.0)):
+        raise InputError(
+            f"{path.name}: expected weight_power a number > 0, got {d['weight_power']!r}"
+        )
     return SolverConfig(**d, weights=EnergyWeights(**w))
+
+
+def _positive_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -272,7 +290,7 @@ def retrieve(kb: KnowledgeBase, tracks: Tracks, config: SolverConfig):
     nb = query_tracks(retrievers, tracks.image_up(), tracks.joint_names, k)
     if config.use_olng:
         sel = select_neighbours(kb, nb, window=config.window, k_hat=min(config.k_hat, k))
-        return sel.poses, sel.cameras, sel.weights, sel.valid
+        return sel.poses, sel.cameras, sel.weights**config.weight_power, sel.valid
     kh = min(config.k_hat, k)
     return nb.poses[:, :kh], nb.cameras[:, :kh], np.ones((len(nb), kh)), nb.valid
 
@@ -392,17 +410,15 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
             prev2=None if prev2 is None else prev2.ravel(),
             prev_positions=prev_pos,
         )
-        x0 = np.zeros(problem.n_params)
-        if prev1 is not None:
-            x0[: model.n_components] = model.coefficients(prev1)
         fit = least_squares(
             problem.residual_vector,
-            x0,
+            _start(problem, prev1, prev2, config.warm_start),
             jac=problem.jacobian,
             method="lm",
             max_nfev=config.max_nfev,
             ftol=config.ftol,
             xtol=config.xtol,
+            x_scale=config.x_scale,
         )
         q, xyz = problem.pose(fit.x[None])
         v = model.n_components
@@ -421,6 +437,24 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
         if progress is not None and (t % 10 == 0 or t == m - 1):
             progress((t + 1) / m, f"frame {t + 1}/{m}")
     return out_rot, out_pos, res_px
+
+
+def _start(problem: FrameProblem, prev1, prev2, warm_start: str) -> np.ndarray:
+    """LM starting point (P,): "previous" is the previous result's coefficients in this frame's
+    model (zeros on the first frames); "best" is whichever has the lowest energy of that, its
+    constant-velocity extrapolation from the two previous results, and the model mean (one
+    batched evaluation)."""
+    model = problem.model
+    v = model.n_components
+    x = np.zeros((3, problem.n_params))
+    if prev1 is None:
+        return x[0]
+    x[0, :v] = model.coefficients(prev1.reshape(-1, 4))
+    if warm_start == "previous" or prev2 is None:
+        return x[0]
+    x[1, :v] = 2.0 * x[0, :v] - model.coefficients(prev2.reshape(-1, 4))
+    r = problem.residuals(x)  # x[2] = 0: the model mean
+    return x[int(np.argmin(np.einsum("br,br->b", r, r)))]
 
 
 def _blend_gaps(kb, rot: np.ndarray, pos: np.ndarray, valid: np.ndarray):

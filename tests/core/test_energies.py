@@ -212,3 +212,32 @@ def test_control_gain_scales_the_control_block_exactly(solver_kb):
     weights = replace(W5, control=0.0)
     r0 = problem(solver_kb, rows, target=target, weights=weights).residual_vector(x)
     np.testing.assert_array_equal(r0[changed], 0.0)
+
+
+def test_best_warm_start_takes_the_lowest_energy_candidate(solver_kb):
+    """solve._start: "previous" starts at the previous result's coefficients, "best" at the
+    lowest-energy of that, its constant-velocity extrapolation and the model mean."""
+    from core.solve import _start
+
+    rows = walk_rows(solver_kb)
+    p0 = problem(solver_kb, rows)
+    q1, q2 = p0.prev1.reshape(-1, 4), p0.prev2.reshape(-1, 4)
+    c1, c2 = p0.model.coefficients(q1), p0.model.coefficients(q2)
+    v = p0.model.n_components
+    extrapolated = np.zeros(p0.n_params)
+    extrapolated[:v] = 2.0 * c1 - c2
+    previous = _start(p0, q1, q2, "previous")
+    np.testing.assert_allclose(previous[:v], c1, atol=1e-12)
+    assert not previous[v:].any()
+    # tracks that the extrapolated pose reproduces exactly (control term only): "best" picks it
+    target = projected_target(p0, extrapolated)
+    p = problem(solver_kb, rows, target=target, weights=only("control"))
+    best = _start(p, q1, q2, "best")
+    np.testing.assert_array_equal(best, extrapolated)
+    mean = np.zeros(p.n_params)
+    assert energy(p, best) < min(energy(p, previous), energy(p, mean))
+    # tracks of the model mean pose: "best" picks the mean
+    p = problem(solver_kb, rows, target=projected_target(p0, mean), weights=only("control"))
+    np.testing.assert_array_equal(_start(p, q1, q2, "best"), mean)
+    # no previous results (first frame): the model mean
+    assert not _start(p, None, None, "best").any()

@@ -63,6 +63,18 @@ def test_result_is_smoother_than_per_frame_nearest_neighbours(solver_kb, ch5_fro
     )  # measured 2.87 vs 3.35
 
 
+def test_weight_power_sharpens_the_olng_weights(solver_kb, held_out):
+    tracks = held_out.tracks(35.0, 20.0)
+    poses, cameras, w1, valid = retrieve(solver_kb, tracks, CH5)
+    poses2, cameras2, w2, _ = retrieve(solver_kb, tracks, replace(CH5, weight_power=2.0))
+    assert valid.all()
+    np.testing.assert_array_equal(poses2, poses)  # the same neighbours, best first
+    np.testing.assert_array_equal(cameras2, cameras)
+    np.testing.assert_allclose(w2, w1**2)
+    assert (w2[:, 0] == 1.0).all() and (w2[:, -1] == 0.0).all()  # eq. 5.5's ends stay put
+    assert w2.sum() < 0.8 * w1.sum()  # the weight moves towards the best paths
+
+
 def test_keyframes_pull_the_fit_to_their_points(solver_kb, held_out):
     """Same noisy points solved twice; only the second run marks every 4th frame as a key frame.
     A solver that ignored key frames would give the same residuals in both runs."""
@@ -209,3 +221,16 @@ def test_solver_presets(tmp_path):
     bad.write_text('variant = "ch6"\n')
     with pytest.raises(InputError, match="expected variant ch4 or ch5, got 'ch6'"):
         load_solver_config(str(bad))
+    bad.write_text('warm_start = "last"\n')
+    with pytest.raises(InputError, match="expected warm_start previous or best, got 'last'"):
+        load_solver_config(str(bad))
+    bad.write_text('x_scale = "auto"\n')
+    with pytest.raises(InputError, match="expected x_scale 'jac' or a number > 0, got 'auto'"):
+        load_solver_config(str(bad))
+    bad.write_text("weight_power = 0\n")
+    with pytest.raises(InputError, match="expected weight_power a number > 0, got 0"):
+        load_solver_config(str(bad))
+    weights = "[weights]\nprior = 0.3\npose = 0.2\ncontrol = 0.1\nsmooth = 0.07\n"
+    bad.write_text('x_scale = "jac"\nwarm_start = "best"\n' + weights)
+    good = load_solver_config(str(bad))
+    assert (good.x_scale, good.warm_start) == ("jac", "best")
