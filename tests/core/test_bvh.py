@@ -341,3 +341,38 @@ def test_bvh_from_motion_rejects_bad_arguments():
         bvh_from_motion(motion, template=other)
     with pytest.raises(InputError, match=r"expected values of shape \(n_frames, 9\)"):
         BvhFile(motion.skeleton, parse_bvh(SIMPLE).channels, np.zeros((2, 8)), 0.1)
+
+
+@pytest.mark.parametrize("order", ["ZXY", "ZYX", "XYZ", "XZY", "YXZ", "YZX"])
+def test_euler_channels_are_scipy_intrinsic_rotations_bit_for_bit(order: str):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(0)
+    rot = " ".join(f"{a}rotation" for a in order)
+    text = SIMPLE.replace("CHANNELS 3 Zrotation Xrotation Yrotation", f"CHANNELS 3 {rot}")
+    frames = rng.uniform(-400.0, 400.0, (50, 9))
+    head, _ = text.split("Frames: 2")
+    text = head + "Frames: 50\nFrame Time: 0.1\n"
+    text += "\n".join(" ".join(repr(x) for x in row) for row in frames) + "\n"
+    motion = motion_from_bvh(parse_bvh(text))
+    for joint, cols, axes in ((0, slice(3, 6), "ZXY"), (1, slice(6, 9), order)):
+        ref = Rotation.from_euler(axes, frames[:, cols], degrees=True).as_quat(scalar_first=True)
+        np.testing.assert_array_equal(motion.rotations[:, joint], ref)
+
+
+def test_one_or_two_rotation_channels_compose_in_file_order():
+    text = SIMPLE.replace(
+        "CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 2 Xrotation Xrotation"
+    )
+    with pytest.raises(InputError, match="expected each channel once"):
+        parse_bvh(text)
+    text = SIMPLE.replace(
+        "CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 2 Yrotation Xrotation"
+    )
+    text = text.replace("1 90 0 90 0 0 30 45 60", "1 90 0 90 0 0 30 45")
+    text = text.replace("0 90 0 0 0 0 0 0 0", "0 90 0 0 0 0 0 0")
+    pos = motion_from_bvh(parse_bvh(text)).positions()
+    spine = np.array([-9.0, 90.0, 0.0])
+    np.testing.assert_allclose(
+        pos[1, 2], spine + _rz(90) @ _ry(30) @ _rx(45) @ [0, 5, 0], atol=1e-9
+    )
