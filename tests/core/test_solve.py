@@ -51,6 +51,15 @@ def test_ch4_error_on_a_held_out_clip(solver_kb, held_out):
     assert mean_joint_error_cm(result.normalised, held_out.truth) < 4.3  # measured 3.25
 
 
+def test_pfv_error_on_a_held_out_clip(solver_kb, held_out):
+    pfv = load_solver_config("pfv")
+    assert (pfv.window, pfv.weight_power, pfv.warm_start) == (24, 2.0, "best")
+    result = solve_motion(solver_kb, held_out.tracks(35.0, 20.0), pfv.with_k(512))
+    # measured 2.92 (2.65 with ch5's window 8 and eq. 5.5 weights on this one view of 40 frames;
+    # on the 9-view protocol the tuned preset is 15% better on walks, VIDEO_RESULTS.md)
+    assert mean_joint_error_cm(result.normalised, held_out.truth) < 3.8
+
+
 def test_result_is_smoother_than_per_frame_nearest_neighbours(solver_kb, ch5_front, held_out):
     tracks, result = ch5_front
     poses, _, _, valid = retrieve(solver_kb, tracks, replace(CH5, use_olng=False, k_hat=1))
