@@ -20,7 +20,7 @@ The tree holds the rows in *camera-major* order (tree row ``i`` is camera ``i //
 ``i % N``, N poses), not the stored pose-major order: consecutive tree rows are then consecutive
 frames of one clip seen by one camera, which lie close together in feature space, so the build's
 partitioning passes read memory nearly in order. On 77M F5 rows (300 k poses x 252 cameras) that
-builds the tree 1.6x faster (``benchmarks/RESULTS.md``). :meth:`Retriever.kb_rows` converts tree
+builds the tree 1.5x faster (``benchmarks/RESULTS.md``). :meth:`Retriever.kb_rows` converts tree
 rows back to knowledge-base rows; callers never see the tree order.
 :func:`cached_retriever` keeps the built tree as a pickle beside a saved knowledge base, so a later
 session loads it (0.85 s for the full shared data) instead of building it (10-15 s).
