@@ -67,14 +67,20 @@ CANONICAL_PARENTS = np.array(
 )
 J = {name: i for i, name in enumerate(CANONICAL_JOINTS)}
 
+
+def swapped_name(name: str) -> str:
+    """The joint name with ``left_`` and ``right_`` exchanged (unsided names unchanged)."""
+    return name.replace("left_", "\0").replace("right_", "left_").replace("\0", "right_")
+
+
+def mirror_index(names: tuple[str, ...]) -> np.ndarray:
+    """(len(names),) int64: index i of a left/right-mirrored pose takes joint ``[i]``."""
+    at = {n: i for i, n in enumerate(names)}
+    return np.array([at[swapped_name(n)] for n in names], dtype=np.int64)
+
+
 # Left/right swap for mirroring: index i of a mirrored pose takes joint MIRROR_INDEX[i].
-MIRROR_INDEX = np.array(
-    [
-        J[n.replace("left_", "\0").replace("right_", "left_").replace("\0", "right_")]
-        for n in CANONICAL_JOINTS
-    ],
-    dtype=np.int64,
-)
+MIRROR_INDEX = mirror_index(CANONICAL_JOINTS)
 
 _X, _Y, _Z = np.eye(3)
 # joint: (primary child, rest direction of the primary bone, rest direction of the twist cue)

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quaternion as quat
-from .canonical import CANONICAL_JOINTS, global_rotations_from_positions, triad
+from .canonical import CANONICAL_JOINTS, global_rotations_from_positions, mirror_index, triad
 from .errors import InputError
 from .skeleton import Motion, Skeleton, forward_kinematics, local_from_global_rotations
 
@@ -110,13 +110,7 @@ CANONICAL_INDEX = np.array([DJ[n] for n in CANONICAL_JOINTS], dtype=np.int64)
 DETAIL_INDEX = np.array([DJ[n] for n in DETAIL_JOINTS], dtype=np.int64)
 
 # Left/right swap for mirroring: index i of a mirrored pose takes joint DETAILED_MIRROR_INDEX[i].
-DETAILED_MIRROR_INDEX = np.array(
-    [
-        DJ[n.replace("left_", "\0").replace("right_", "left_").replace("\0", "right_")]
-        for n in DETAILED_JOINTS
-    ],
-    dtype=np.int64,
-)
+DETAILED_MIRROR_INDEX = mirror_index(DETAILED_JOINTS)
 
 _X, _Y, _Z = np.eye(3)
 # joint: (its bone's end, the bone's rest direction in the parent's frame); the joint's frame is

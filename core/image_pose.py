@@ -30,7 +30,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from . import quaternion as quat
-from .canonical import MIRROR_INDEX
+from .canonical import MIRROR_INDEX, swapped_name
 from .errors import InputError
 from .image_camera import ImageCamera, refine_camera, vote_view
 from .knowledge_base import KnowledgeBase
@@ -210,10 +210,7 @@ def _query(retriever, points: np.ndarray, k: int, eps: float) -> np.ndarray:
 
 def swapped_names(joint_names) -> tuple[str, ...]:
     """Joint names with left_ and right_ exchanged (the figure read from the other side)."""
-    return tuple(
-        n.replace("left_", "\0").replace("right_", "left_").replace("\0", "right_")
-        for n in joint_names
-    )
+    return tuple(swapped_name(n) for n in joint_names)
 
 
 def _check_points(kb: KnowledgeBase, points_up: np.ndarray, joint_names) -> None:
