@@ -14,6 +14,7 @@ bone, averaged for the other children (hips from the pelvis, shoulders from the 
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -243,13 +244,16 @@ def symmetric_offsets(offsets: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class CanonicalClip:
-    """One source clip on the canonical skeleton.
+class SolvedClip:
+    """A clip whose joint frames were solved from its joint positions (J joints of PARENTS).
 
-    positions: (n_frames, 19, 3) source joint positions mapped to canonical joints (metres, Z up).
-    global_rotations: (n_frames, 19, 4) canonical joint frames solved from those positions.
-    offsets: (19, 3) this clip's own canonical bone vectors (measured).
+    positions: (n_frames, J, 3) source joint positions mapped to the skeleton's joints (metres,
+        Z up).
+    global_rotations: (n_frames, J, 4) joint frames solved from those positions (w-x-y-z).
+    offsets: (J, 3) this clip's own bone vectors (measured).
     """
+
+    PARENTS: ClassVar[np.ndarray] = np.zeros(0, dtype=np.int64)  # set by each subclass
 
     name: str
     positions: np.ndarray
@@ -263,10 +267,17 @@ class CanonicalClip:
         return self.positions.shape[0]
 
     def local_rotations(self) -> np.ndarray:
-        """Local rotations (n_frames, 19, 4)."""
+        """Local rotations (n_frames, J, 4), w-x-y-z, on one hemisphere per joint."""
         return quat.canonical_hemisphere(
-            local_from_global_rotations(CANONICAL_PARENTS, self.global_rotations), axis=0
+            local_from_global_rotations(self.PARENTS, self.global_rotations), axis=0
         )
+
+
+@dataclass(frozen=True, eq=False)
+class CanonicalClip(SolvedClip):
+    """One source clip on the canonical skeleton: J = 19, CANONICAL_JOINTS order."""
+
+    PARENTS: ClassVar[np.ndarray] = CANONICAL_PARENTS
 
     def motion_on(self, skeleton: Skeleton) -> Motion:
         """This clip's joint angles on ``skeleton`` (canonical topology), root path scaled by

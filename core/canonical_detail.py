@@ -40,13 +40,20 @@ with strong back bends (MotionBuilder 05_06), as the 19-joint load's spine and s
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from . import quaternion as quat
-from .canonical import CANONICAL_JOINTS, global_rotations_from_positions, mirror_index, triad
+from .canonical import (
+    CANONICAL_JOINTS,
+    SolvedClip,
+    global_rotations_from_positions,
+    mirror_index,
+    triad,
+)
 from .errors import InputError
-from .skeleton import Motion, Skeleton, forward_kinematics, local_from_global_rotations
+from .skeleton import Motion, Skeleton, forward_kinematics
 
 DETAIL_JOINTS: tuple[str, ...] = (
     "left_pelvis",
@@ -242,36 +249,15 @@ def measure_detailed_offsets(positions: np.ndarray, global_rotations: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
-class DetailedClip:
-    """One source clip on the detailed (31-joint) skeleton.
+class DetailedClip(SolvedClip):
+    """One source clip on the detailed skeleton: J = 31, DETAILED_JOINTS order."""
 
-    positions: (n_frames, 31, 3) source joint positions mapped to the detailed joints (metres,
-        Z up, DETAILED_JOINTS order).
-    global_rotations: (n_frames, 31, 4) joint frames solved from those positions (w-x-y-z).
-    offsets: (31, 3) this clip's own bone vectors (measured).
-    """
-
-    name: str
-    positions: np.ndarray
-    global_rotations: np.ndarray
-    offsets: np.ndarray
-    fps: float
-    meta: dict
-
-    @property
-    def n_frames(self) -> int:
-        return self.positions.shape[0]
+    PARENTS: ClassVar[np.ndarray] = DETAILED_PARENTS
 
     @property
     def skeleton(self) -> Skeleton:
         """The detailed skeleton on this clip's own offsets."""
         return detailed_skeleton(self.offsets)
-
-    def local_rotations(self) -> np.ndarray:
-        """Local rotations (n_frames, 31, 4), w-x-y-z."""
-        return quat.canonical_hemisphere(
-            local_from_global_rotations(DETAILED_PARENTS, self.global_rotations), axis=0
-        )
 
     def motion(self) -> Motion:
         """This clip as a Motion on its own skeleton (root translation = the pelvis path)."""
