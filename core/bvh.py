@@ -462,26 +462,9 @@ def motion_from_bvh(bvh: BvhFile, name: str | None = None, add_offsets: bool = F
             columns.append([cols.start + k for k in rot])
     rotations = quat.identity((f, j))
     for axes, (joints, columns) in groups.items():
-        rotations[:, joints] = _quat_from_axis_angles(axes, np.radians(bvh.values[:, columns]))
+        rotations[:, joints] = quat.from_axis_angles(axes, np.radians(bvh.values[:, columns]))
     meta = {"source": bvh.path, "format": "bvh"}
     return Motion(skel, rotations, translations, 1.0 / bvh.frame_time, _stem(bvh, name), meta)
-
-
-def _quat_from_axis_angles(axes: str, angles: np.ndarray) -> np.ndarray:
-    """Quaternions (..., 4) of rotations about ``axes`` (e.g. "ZXY") by ``angles`` (...,
-    len(axes)) radians, composed in that order: "ZXY" gives Rz @ Rx @ Ry.
-
-    The product of elementary quaternions, bit for bit what scipy's ``Rotation.from_euler``
-    gives for intrinsic angles, without its per-rotation overhead (2 us per rotation).
-    """
-    half = 0.5 * angles
-    q = None
-    for k, a in enumerate(axes):
-        e = np.zeros(half.shape[:-1] + (4,))
-        e[..., 0] = np.cos(half[..., k])
-        e[..., 1 + _AXIS[a]] = np.sin(half[..., k])
-        q = e if q is None else quat.multiply(q, e)
-    return q
 
 
 def _stem(bvh: BvhFile, name: str | None) -> str:

@@ -117,16 +117,29 @@ def from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
 
 
+def from_axis_angles(axes: str, angles: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) of rotations about ``axes`` (e.g. "ZXY", any length, repeats allowed)
+    by ``angles`` (..., len(axes)) radians, composed in that order: "ZXY" gives Rz @ Rx @ Ry.
+
+    The product of elementary quaternions: for three distinct axes bit for bit what scipy's
+    intrinsic ``Rotation.from_euler`` gives, without its per-rotation overhead (~2 us each).
+    """
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    q = None
+    for k, a in enumerate(axes.upper()):
+        e = np.zeros(half.shape[:-1] + (4,))
+        e[..., 0] = np.cos(half[..., k])
+        e[..., 1 + "XYZ".index(a)] = np.sin(half[..., k])
+        q = e if q is None else multiply(q, e)
+    return q
+
+
 def from_euler(angles_deg: np.ndarray, order: str) -> np.ndarray:
     """Quaternions (..., 4) from intrinsic Euler angles in degrees, BVH channel order.
 
     ``order`` is e.g. "ZXY": the rotation is Rz @ Rx @ Ry, as BVH files mean their channels.
     """
-    from scipy.spatial.transform import Rotation
-
-    a = np.asarray(angles_deg, dtype=np.float64)
-    flat = Rotation.from_euler(order.upper(), a.reshape(-1, 3), degrees=True)
-    return flat.as_quat(scalar_first=True).reshape(a.shape[:-1] + (4,))
+    return from_axis_angles(order, np.radians(np.asarray(angles_deg, dtype=np.float64)))
 
 
 def to_euler(q: np.ndarray, order: str) -> np.ndarray:
