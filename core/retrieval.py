@@ -195,6 +195,22 @@ def feature_basis(n_joints: int, normalisation: str) -> np.ndarray:
     return basis
 
 
+def _mapped_file(features: np.ndarray) -> tuple[str, int] | None:
+    """(path, byte offset) when ``features`` is a whole memory-mapped ``.npy`` (not a slice of
+    the map), which is then better read with plain file reads; else None."""
+    path = getattr(features, "filename", None)
+    offset = getattr(features, "offset", None)
+    if (
+        isinstance(features, np.memmap)
+        and path is not None
+        and offset is not None
+        and features.flags.c_contiguous
+        and os.path.getsize(path) == offset + features.nbytes
+    ):
+        return path, int(offset)
+    return None
+
+
 def _row_chunks(features: np.ndarray, chunk: int):
     """Yield (start, rows) of a 2-D array chunk by chunk.
 
@@ -202,22 +218,15 @@ def _row_chunks(features: np.ndarray, chunk: int):
     pages touched through the map would count in this process's resident memory.
     """
     n = len(features)
-    path = getattr(features, "filename", None)
-    offset = getattr(features, "offset", None)
-    whole_file = (
-        isinstance(features, np.memmap)
-        and path is not None
-        and offset is not None
-        and features.flags.c_contiguous
-        and os.path.getsize(path) == offset + features.nbytes  # not a slice of the map
-    )
-    if not whole_file:
+    mapped = _mapped_file(features)
+    if mapped is None:
         for start in range(0, n, chunk):
             yield start, np.asarray(features[start : start + chunk])
         return
+    path, offset = mapped
     buf = np.empty((min(chunk, n), features.shape[1]), dtype=features.dtype)
     with open(path, "rb") as f:
-        f.seek(int(offset))
+        f.seek(offset)
         for start in range(0, n, chunk):
             part = buf[: min(chunk, n - start)]
             if f.readinto(memoryview(part).cast("B")) != part.nbytes:
@@ -240,23 +249,17 @@ def _read_rows(features: np.ndarray, start: int, stop: int) -> np.ndarray:
 
     A whole memory-mapped ``.npy`` is read with ``os.pread`` (see :func:`_row_chunks`).
     """
-    path = getattr(features, "filename", None)
-    offset = getattr(features, "offset", None)
-    if not (
-        isinstance(features, np.memmap)
-        and path is not None
-        and offset is not None
-        and features.flags.c_contiguous
-        and os.path.getsize(path) == offset + features.nbytes
-    ):
+    mapped = _mapped_file(features)
+    if mapped is None:
         return np.array(features[start:stop])
+    path, offset = mapped
     part = np.empty((stop - start, features.shape[1]), dtype=features.dtype)
     row_bytes = features.shape[1] * features.dtype.itemsize
     fd = os.open(path, os.O_RDONLY)
     try:
         view, done = memoryview(part).cast("B"), 0
         while done < part.nbytes:
-            got = os.preadv(fd, [view[done:]], int(offset) + start * row_bytes + done)
+            got = os.preadv(fd, [view[done:]], offset + start * row_bytes + done)
             if got <= 0:
                 raise InputError(f"{path}: features file ends early (row {start} of {stop})")
             done += got
@@ -299,6 +302,14 @@ def tree_input(
     with ThreadPoolExecutor(max(1, int(workers or usable_cores()))) as pool:
         list(pool.map(fill, range(0, n_poses, step)))
     return out
+
+
+def _transposed_rows(rows: np.ndarray, n_inner: int, n_outer: int) -> np.ndarray:
+    """Row ``a * n_inner + b`` of an (n_outer, n_inner) table as a row of its transpose,
+    ``b * n_outer + a``: knowledge-base rows (pose * C + camera) to tree rows (camera * N + pose)
+    with n_inner = C, and back with n_inner = N."""
+    rows = np.asarray(rows, dtype=np.int64)
+    return (rows % n_inner) * n_outer + rows // n_inner
 
 
 def _cached_tree(kb: Any, feature_set: str, leafsize: int, basis: np.ndarray) -> cKDTree:
@@ -429,9 +440,7 @@ class Retriever:
         reduced = features @ self.basis
         # the part of a query outside the features' subspace adds the same to every distance
         outside = np.sum((features - reduced @ self.basis.T) ** 2, axis=1)
-        distances, tree_rows = self.tree.query(reduced, k=k, workers=self.workers)
-        rows = self.kb_rows(np.asarray(tree_rows, dtype=np.int64).reshape(m, k))
-        distances = np.asarray(distances, dtype=np.float64).reshape(m, k)
+        distances, rows = self._search(reduced, k)
         distances = np.sqrt(distances**2 + outside[:, None])
         return Neighbours(
             rows=rows,
@@ -444,15 +453,11 @@ class Retriever:
 
     def kb_rows(self, tree_rows: np.ndarray) -> np.ndarray:
         """Knowledge-base rows (pose * C + camera) of tree rows (camera * N + pose), any shape."""
-        tree_rows = np.asarray(tree_rows, dtype=np.int64)
-        n_poses = self.n_rows // self.n_cameras
-        return (tree_rows % n_poses) * self.n_cameras + tree_rows // n_poses
+        return _transposed_rows(tree_rows, self.n_rows // self.n_cameras, self.n_cameras)
 
     def tree_rows(self, kb_rows: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`kb_rows`."""
-        kb_rows = np.asarray(kb_rows, dtype=np.int64)
-        n_poses = self.n_rows // self.n_cameras
-        return (kb_rows % self.n_cameras) * n_poses + kb_rows // self.n_cameras
+        return _transposed_rows(kb_rows, self.n_cameras, self.n_rows // self.n_cameras)
 
     def nearest_rows(self, reduced: np.ndarray, k: int, eps: float = 0.0) -> np.ndarray:
         """(M, k) knowledge-base rows nearest to queries already in ``basis`` coordinates.
@@ -460,9 +465,14 @@ class Retriever:
         ``eps`` is scipy's approximate-search factor; no distances are returned.
         """
         reduced = np.atleast_2d(np.asarray(reduced, dtype=np.float64))
-        k = _validate_k(k, self.n_rows, self.feature_set)
-        _, tree_rows = self.tree.query(reduced, k=k, eps=eps, workers=self.workers)
-        return self.kb_rows(np.asarray(tree_rows, dtype=np.int64).reshape(len(reduced), k))
+        return self._search(reduced, _validate_k(k, self.n_rows, self.feature_set), eps)[1]
+
+    def _search(self, reduced: np.ndarray, k: int, eps: float = 0.0):
+        """Tree distances (M, k) and knowledge-base rows (M, k) of queries (M, D) in the basis."""
+        distances, tree_rows = self.tree.query(reduced, k=k, eps=eps, workers=self.workers)
+        m = len(reduced)
+        rows = self.kb_rows(np.asarray(tree_rows, dtype=np.int64).reshape(m, k))
+        return np.asarray(distances, dtype=np.float64).reshape(m, k), rows
 
     def save_tree(self, path: str | Path) -> None:
         """Pickle the kd-tree (with its data) so a later session can skip the build.
@@ -506,7 +516,7 @@ class Retriever:
         n_cameras = len(kb.cameras)
         same_shape = tuple(payload["shape"]) == features.shape and tree.n == len(features)
         if same_shape:  # tree rows are camera-major (see the module docstring)
-            at = (sample % n_cameras) * (len(features) // n_cameras) + sample // n_cameras
+            at = _transposed_rows(sample, n_cameras, len(features) // n_cameras)
         if (
             not same_shape
             or not np.array_equal(payload["basis"], basis)
