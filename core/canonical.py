@@ -136,15 +136,41 @@ def _generic_offsets() -> np.ndarray:
     return o
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit(v: np.ndarray) -> np.ndarray:
+    """Vectors (..., 3) scaled to length 1 (zero vectors stay zero)."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.maximum(n, 1e-12)
 
 
+def checked_positions(positions: np.ndarray, n_joints: int, what: str) -> np.ndarray:
+    """Joint positions as float64 (n_frames, n_joints, 3), finite; errors name the skeleton
+    (``what``: "canonical", "detailed")."""
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 3 or p.shape[1:] != (n_joints, 3):
+        raise InputError(
+            f"expected {what} positions of shape (n_frames, {n_joints}, 3), got {p.shape}"
+        )
+    if not np.all(np.isfinite(p)):
+        raise InputError(f"expected finite {what} joint positions, got NaN or inf")
+    return p
+
+
+def require_apart(p: np.ndarray, index: dict, pairs, what: str) -> None:
+    """Raise InputError unless each (joint, child) of ``pairs`` is apart in every frame of
+    positions p (n_frames, J, 3); ``index`` maps names to columns of p."""
+    for name, child in pairs:
+        bone = np.linalg.norm(p[:, index[child]] - p[:, index[name]], axis=-1)
+        if bone.min() < 1e-6:
+            raise InputError(
+                f"expected {what} joints {name} and {child} apart, got them coincident at "
+                f"frame {int(bone.argmin())}; the skeleton preset maps them to one point"
+            )
+
+
 def triad(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     """Orthonormal frames (..., 3, 3) whose columns are primary, secondary⊥, their cross."""
-    e1 = _unit(primary)
-    e2 = _unit(secondary - np.sum(secondary * e1, axis=-1, keepdims=True) * e1)
+    e1 = unit(primary)
+    e2 = unit(secondary - np.sum(secondary * e1, axis=-1, keepdims=True) * e1)
     e3 = np.cross(e1, e2)
     return np.stack([e1, e2, e3], axis=-1)
 
@@ -155,21 +181,21 @@ def _twist_cues(p: np.ndarray, g_chest: np.ndarray) -> dict[str, np.ndarray]:
     shoulder_line = p[:, J["left_shoulder"]] - p[:, J["right_shoulder"]]
     cues = {
         "pelvis": hip_line,
-        "spine": _unit(hip_line) + _unit(shoulder_line),
+        "spine": unit(hip_line) + unit(shoulder_line),
         "chest": shoulder_line,
         "neck": shoulder_line,
     }
     chest_fwd = quat.rotate(g_chest, -_Y)
     chest_up = quat.rotate(g_chest, _Z)
     for side in ("left", "right"):
-        upper = _unit(p[:, J[f"{side}_elbow"]] - p[:, J[f"{side}_shoulder"]])
-        fore = _unit(p[:, J[f"{side}_wrist"]] - p[:, J[f"{side}_elbow"]])
-        fallback = _unit(np.cross(upper, chest_fwd)) + 0.05 * _unit(np.cross(upper, chest_up))
-        arm = np.cross(upper, fore) + _FALLBACK_WEIGHT * _unit(fallback)
-        thigh = _unit(p[:, J[f"{side}_knee"]] - p[:, J[f"{side}_hip"]])
-        shin = _unit(p[:, J[f"{side}_ankle"]] - p[:, J[f"{side}_knee"]])
-        foot = _unit(p[:, J[f"{side}_foot"]] - p[:, J[f"{side}_ankle"]])
-        leg = np.cross(thigh, shin) + _FALLBACK_WEIGHT * _unit(np.cross(foot, thigh))
+        upper = unit(p[:, J[f"{side}_elbow"]] - p[:, J[f"{side}_shoulder"]])
+        fore = unit(p[:, J[f"{side}_wrist"]] - p[:, J[f"{side}_elbow"]])
+        fallback = unit(np.cross(upper, chest_fwd)) + 0.05 * unit(np.cross(upper, chest_up))
+        arm = np.cross(upper, fore) + _FALLBACK_WEIGHT * unit(fallback)
+        thigh = unit(p[:, J[f"{side}_knee"]] - p[:, J[f"{side}_hip"]])
+        shin = unit(p[:, J[f"{side}_ankle"]] - p[:, J[f"{side}_knee"]])
+        foot = unit(p[:, J[f"{side}_foot"]] - p[:, J[f"{side}_ankle"]])
+        leg = np.cross(thigh, shin) + _FALLBACK_WEIGHT * unit(np.cross(foot, thigh))
         for joint in ("shoulder", "elbow"):
             cues[f"{side}_{joint}"] = arm
         for joint in ("hip", "knee", "ankle"):
@@ -186,24 +212,10 @@ def global_rotations_from_positions(positions: np.ndarray) -> np.ndarray:
 
     Leaf joints (head, wrists, feet) take their parent's rotation: positions say nothing of them.
     """
-    p = np.asarray(positions, dtype=np.float64)
-    if p.ndim != 3 or p.shape[1:] != (len(CANONICAL_JOINTS), 3):
-        raise InputError(
-            f"expected canonical positions of shape (n_frames, {len(CANONICAL_JOINTS)}, 3), "
-            f"got {p.shape}"
-        )
-    if not np.all(np.isfinite(p)):
-        raise InputError("expected finite canonical joint positions, got NaN or inf")
+    p = checked_positions(positions, len(CANONICAL_JOINTS), "canonical")
     n = p.shape[0]
     g = np.empty((n, len(CANONICAL_JOINTS), 4))
-
-    for name, (child, _, _) in _FRAMES.items():
-        bone = np.linalg.norm(p[:, J[child]] - p[:, J[name]], axis=-1)
-        if bone.min() < 1e-6:
-            raise InputError(
-                f"expected canonical joints {name} and {child} apart, got them coincident at "
-                f"frame {int(bone.argmin())}; the skeleton preset maps them to one point"
-            )
+    require_apart(p, J, [(name, child) for name, (child, _, _) in _FRAMES.items()], "canonical")
 
     def solve(name: str, cue: np.ndarray) -> None:
         child, rest_primary, rest_cue = _FRAMES[name]

@@ -48,9 +48,12 @@ from . import quaternion as quat
 from .canonical import (
     CANONICAL_JOINTS,
     SolvedClip,
+    checked_positions,
     global_rotations_from_positions,
     mirror_index,
+    require_apart,
     triad,
+    unit,
 )
 from .errors import InputError
 from .skeleton import Motion, Skeleton, forward_kinematics
@@ -150,37 +153,25 @@ def detailed_skeleton(offsets: np.ndarray) -> Skeleton:
     return Skeleton(DETAILED_JOINTS, DETAILED_PARENTS, offsets)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
 def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) of the smallest rotation taking directions a onto b (..., 3).
 
     Opposite directions (no unique arc) turn by 180 degrees about an axis perpendicular to a.
     """
-    a, b = _unit(np.asarray(a, dtype=np.float64)), _unit(np.asarray(b, dtype=np.float64))
+    a, b = unit(np.asarray(a, dtype=np.float64)), unit(np.asarray(b, dtype=np.float64))
     a, b = np.broadcast_arrays(a, b)
     w = 1.0 + np.sum(a * b, axis=-1, keepdims=True)
     axis = np.cross(a, b)
     opposite = w[..., 0] < 1e-9
     if np.any(opposite):
         side = np.where(np.abs(a[..., :1]) < 0.9, _X, _Y)
-        axis = np.where(opposite[..., None], _unit(np.cross(a, side)), axis)
+        axis = np.where(opposite[..., None], unit(np.cross(a, side)), axis)
         w = np.where(opposite[..., None], 0.0, w)
     return quat.normalize(np.concatenate([w, axis], axis=-1))
 
 
 def _check_positions(positions: np.ndarray) -> np.ndarray:
-    p = np.asarray(positions, dtype=np.float64)
-    if p.ndim != 3 or p.shape[1:] != (len(DETAILED_JOINTS), 3):
-        raise InputError(
-            f"expected detailed positions of shape (n_frames, {len(DETAILED_JOINTS)}, 3), "
-            f"got {p.shape}"
-        )
-    if not np.all(np.isfinite(p)):
-        raise InputError("expected finite detailed joint positions, got NaN or inf")
-    return p
+    return checked_positions(positions, len(DETAILED_JOINTS), "detailed")
 
 
 def detailed_global_rotations(positions: np.ndarray) -> np.ndarray:
@@ -196,14 +187,9 @@ def detailed_global_rotations(positions: np.ndarray) -> np.ndarray:
     p = _check_positions(positions)
     g = np.empty(p.shape[:2] + (4,))
     g[:, CANONICAL_INDEX] = global_rotations_from_positions(p[:, CANONICAL_INDEX])
+    require_apart(p, DJ, [(name, child) for name, (child, _) in _SWINGS.items()], "detailed")
     for name, (child, rest) in _SWINGS.items():
         bone = p[:, DJ[child]] - p[:, DJ[name]]
-        length = np.linalg.norm(bone, axis=-1)
-        if length.min() < 1e-6:
-            raise InputError(
-                f"expected detailed joints {name} and {child} apart, got them coincident at "
-                f"frame {int(length.argmin())}; the skeleton preset maps them to one point"
-            )
         parent = g[:, DETAILED_PARENTS[DJ[name]]]
         g[:, DJ[name]] = quat.multiply(shortest_arc(quat.rotate(parent, rest), bone), parent)
     for side, rest in _HANDS.items():
