@@ -192,6 +192,8 @@ def project_features(
     projecting (the same as centring each projection) and project one chunk with one matrix
     product; float32 throughout, like the stored result.
     """
+    if normalisation not in NORMALISATIONS:
+        raise InputError(f"expected a normalisation of {NORMALISATIONS}, got {normalisation!r}")
     n, c, f = positions.shape[0], cameras.shape[0], len(joint_idx)
     out = np.empty((n, c, f, 2), dtype=np.float32)
     axes = camera_axes(cameras[:, 0], cameras[:, 1]).reshape(2 * c, 3).T.astype(np.float32)
@@ -210,8 +212,6 @@ def project_features(
         else:
             out[start:stop] = normalize_2d(proj, normalisation)
 
-    if normalisation not in NORMALISATIONS:
-        raise InputError(f"expected a normalisation of {NORMALISATIONS}, got {normalisation!r}")
     with ThreadPoolExecutor(max(1, int(workers or usable_cores()))) as pool:
         list(pool.map(fill, range(0, n, _CHUNK_POSES)))
     return out.reshape(n * c, 2 * f)
