@@ -144,6 +144,8 @@ class OnlineLazyNeighbourhoodGraph:
     max_step : largest clip-frame advance along an edge (>= 0).
     penalty_quantile : per-frame start penalty as this quantile of the frame's distances.
     penalty : fixed per-frame start penalty instead of the quantile, if given.
+    reverse : True for a graph fed the video backwards: an edge then plays the clip backwards
+        too (node k' of the frame pushed before is 0..``max_step`` clip frames *later*).
     """
 
     def __init__(
@@ -154,6 +156,7 @@ class OnlineLazyNeighbourhoodGraph:
         max_step: int = 2,
         penalty_quantile: float = 0.9,
         penalty: float | None = None,
+        reverse: bool = False,
     ) -> None:
         for name, value, low in (
             ("window", window, 1),
@@ -182,7 +185,11 @@ class OnlineLazyNeighbourhoodGraph:
         self.penalty = None if penalty is None else float(penalty)
         self.n_poses = len(clip)
         self.n_cameras = len(kb.cameras)
-        self._back = _pose_back_table(clip, frame, self.max_step)
+        self.reverse = bool(reverse)
+        # Backwards, "s frames earlier" in the mirrored frame numbering is s frames later.
+        self._back = _pose_back_table(
+            clip, frame.max() - frame if self.reverse else frame, self.max_step
+        )
         adjacency = camera_adjacency(kb.cameras)
         degree = adjacency.sum(axis=1)
         # Padded with a dummy camera C that no node has, so a padded entry finds no node.
@@ -244,7 +251,20 @@ class OnlineLazyNeighbourhoodGraph:
             raise InputError(
                 f"expected integer poses and cameras, got {poses.dtype} and {cameras.dtype}"
             )
-        return poses.astype(np.int64), cameras.astype(np.int64), distances
+        poses, cameras = poses.astype(np.int64), cameras.astype(np.int64)
+        if np.all(poses < 0):
+            return poses, cameras, distances  # a frame without neighbours
+        if poses.min() < 0 or poses.max() >= self.n_poses:
+            raise InputError(
+                f"expected poses in [0, {self.n_poses}), got {poses.min()}..{poses.max()}"
+            )
+        if cameras.min() < 0 or cameras.max() >= self.n_cameras:
+            raise InputError(
+                f"expected cameras in [0, {self.n_cameras}), got {cameras.min()}..{cameras.max()}"
+            )
+        if not np.all(np.isfinite(distances)) or distances.min() < 0:
+            raise InputError("expected finite, non-negative distances")
+        return poses, cameras, distances
 
     def push(self, poses: np.ndarray, cameras: np.ndarray, distances: np.ndarray) -> Selection:
         """Add the next frame's K neighbours and select its K-hat best.
@@ -261,20 +281,22 @@ class OnlineLazyNeighbourhoodGraph:
         Selection with arrays of shape (1, min(k_hat, K)).
         """
         poses, cameras, distances = self._check(poses, cameras, distances)
-        k = len(poses)
         if np.all(poses < 0):
-            return self._gap(k)
-        if poses.min() < 0 or poses.max() >= self.n_poses:
-            raise InputError(
-                f"expected poses in [0, {self.n_poses}), got {poses.min()}..{poses.max()}"
-            )
-        if cameras.min() < 0 or cameras.max() >= self.n_cameras:
-            raise InputError(
-                f"expected cameras in [0, {self.n_cameras}), got {cameras.min()}..{cameras.max()}"
-            )
-        if not np.all(np.isfinite(distances)) or distances.min() < 0:
-            raise InputError("expected finite, non-negative distances")
+            return self._gap(len(poses))
+        costs = self._path_costs(poses, cameras, distances)
+        return _select(poses, cameras, distances, costs, self.k_hat)
 
+    def path_costs(self, poses: np.ndarray, cameras: np.ndarray, distances: np.ndarray):
+        """Like :meth:`push`, but return every node's windowed path cost G, (K,) — inf for a
+        frame without neighbours (which resets the graph)."""
+        poses, cameras, distances = self._check(poses, cameras, distances)
+        if np.all(poses < 0):
+            self.reset()
+            return np.full(len(poses), np.inf)
+        return self._path_costs(poses, cameras, distances)
+
+    def _path_costs(self, poses: np.ndarray, cameras: np.ndarray, distances: np.ndarray):
+        k = len(poses)
         start = self._penalties.sum()
         prefix = np.broadcast_to(self._penalties, (k, self.window - 1))
         path = np.full(k, start)  # cost of the best path up to t-1 (inside the window)
@@ -295,7 +317,7 @@ class OnlineLazyNeighbourhoodGraph:
         )
         if self.window > 1:
             self._penalties = np.append(self._penalties[1:], p)
-        return self._select(poses, cameras, distances, costs)
+        return costs
 
     def _remember(self, poses: np.ndarray, cameras: np.ndarray, rings: np.ndarray) -> None:
         """Index this frame's nodes for the next frame's predecessor lookup."""
@@ -336,23 +358,23 @@ class OnlineLazyNeighbourhoodGraph:
         rows = np.arange(len(poses))
         return value[rows, j], node[rows, j]
 
-    def _select(
-        self, poses: np.ndarray, cameras: np.ndarray, distances: np.ndarray, costs: np.ndarray
-    ) -> Selection:
-        n = min(self.k_hat, len(costs))
-        chosen = np.argpartition(costs, n - 1)[:n] if n < len(costs) else np.arange(n)
-        chosen = chosen[np.argsort(costs[chosen], kind="stable")]
-        g = costs[chosen]
-        span = g[-1] - g[0]
-        weights = 1.0 - (g - g[0]) / span if span > 0 else np.ones(n)
-        return Selection(
-            poses=poses[chosen][None],
-            cameras=cameras[chosen][None],
-            costs=g[None],
-            weights=weights[None],
-            distances=distances[chosen][None],
-            valid=np.ones(1, dtype=bool),
-        )
+
+def _select(poses, cameras, distances, costs, k_hat: int) -> Selection:
+    """The k_hat nodes of one frame with the lowest cost, weighted by eq. 5.5; (1, n) arrays."""
+    n = min(k_hat, len(costs))
+    chosen = np.argpartition(costs, n - 1)[:n] if n < len(costs) else np.arange(n)
+    chosen = chosen[np.argsort(costs[chosen], kind="stable")]
+    g = costs[chosen]
+    span = g[-1] - g[0]
+    weights = 1.0 - (g - g[0]) / span if span > 0 else np.ones(n)
+    return Selection(
+        poses=poses[chosen][None],
+        cameras=cameras[chosen][None],
+        costs=g[None],
+        weights=weights[None],
+        distances=distances[chosen][None],
+        valid=np.ones(1, dtype=bool),
+    )
 
 
 def select_neighbours(
@@ -363,6 +385,7 @@ def select_neighbours(
     max_step: int = 2,
     penalty_quantile: float = 0.9,
     penalty: float | None = None,
+    two_way: bool = False,
 ) -> Selection:
     """Run the OLNG over a whole clip of retrieved neighbours.
 
@@ -372,6 +395,11 @@ def select_neighbours(
     neighbours : ``retrieval.Neighbours`` for M frames: poses, cameras, distances (M, K) and
         valid (M,); invalid frames reset the graph.
     window, k_hat, max_step, penalty_quantile, penalty : as for the graph.
+    two_way : False is the seed's online graph (a node's cost looks back over the last
+        ``window`` frames). True also runs a graph over the video backwards and scores each node
+        by its best path through it, back and ahead: G = G_forward + G_backward - d(t, k), a
+        window of 2 * window - 1 frames centred on t. Needs the whole clip (offline), and costs
+        a second graph pass.
 
     Returns
     -------
@@ -382,10 +410,30 @@ def select_neighbours(
         raise InputError(f"expected neighbour poses of shape (n_frames, K), got {poses.shape}")
     graph = OnlineLazyNeighbourhoodGraph(kb, window, k_hat, max_step, penalty_quantile, penalty)
     invalid = np.full(poses.shape[1], -1, dtype=np.int64)
+    gap = np.full(len(invalid), np.inf)
+
+    def frame(t: int):
+        if neighbours.valid[t]:
+            return poses[t], neighbours.cameras[t], neighbours.distances[t]
+        return invalid, invalid, gap
+
+    if not two_way:
+        return _concatenate([graph.push(*frame(t)) for t in range(len(poses))])
+    back = OnlineLazyNeighbourhoodGraph(
+        kb, window, k_hat, max_step, penalty_quantile, penalty, reverse=True
+    )
+    ahead = [graph.path_costs(*frame(t)) for t in range(len(poses))]
+    behind = [back.path_costs(*frame(t)) for t in reversed(range(len(poses)))][::-1]
     out = []
     for t in range(len(poses)):
-        if neighbours.valid[t]:
-            out.append(graph.push(poses[t], neighbours.cameras[t], neighbours.distances[t]))
-        else:
-            out.append(graph.push(invalid, invalid, np.full(len(invalid), np.inf)))
+        p, c, d = frame(t)
+        if not neighbours.valid[t]:
+            out.append(graph._gap(len(p)))
+            continue
+        d = np.asarray(d, dtype=np.float64)
+        out.append(
+            _select(
+                np.asarray(p, np.int64), np.asarray(c, np.int64), d, ahead[t] + behind[t] - d, k_hat
+            )
+        )
     return _concatenate(out)

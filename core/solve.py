@@ -43,6 +43,7 @@ class SolverConfig:
     k_hat: int = 256
     use_olng: bool = True
     window: int = 8
+    two_way: bool = False  # OLNG scores paths back and ahead (offline; olng.select_neighbours)
     n_components: int = 32
     control_case: int = 2
     keyframe_weight: float = 10.0
@@ -106,6 +107,8 @@ def load_solver_config(name_or_path: str) -> SolverConfig:
     xs = d.get("x_scale", 1.0)
     if xs != "jac" and not _positive_number(xs):
         raise InputError(f"{path.name}: expected x_scale 'jac' or a number > 0, got {xs!r}")
+    if not isinstance(d.get("two_way", False), bool):
+        raise InputError(f"{path.name}: expected two_way true or false, got {d['two_way']!r}")
     if not _positive_number(d.get("weight_power", 1.0)):
         raise InputError(
             f"{path.name}: expected weight_power a number > 0, got {d['weight_power']!r}"
@@ -289,7 +292,9 @@ def retrieve(kb: KnowledgeBase, tracks: Tracks, config: SolverConfig):
     k = min(config.k, min(r.n_rows for r in retrievers.values()))
     nb = query_tracks(retrievers, tracks.image_up(), tracks.joint_names, k)
     if config.use_olng:
-        sel = select_neighbours(kb, nb, window=config.window, k_hat=min(config.k_hat, k))
+        sel = select_neighbours(
+            kb, nb, window=config.window, k_hat=min(config.k_hat, k), two_way=config.two_way
+        )
         return sel.poses, sel.cameras, sel.weights**config.weight_power, sel.valid
     kh = min(config.k_hat, k)
     return nb.poses[:, :kh], nb.cameras[:, :kh], np.ones((len(nb), kh)), nb.valid

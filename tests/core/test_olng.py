@@ -179,3 +179,44 @@ def test_graph_checks_its_inputs(small_kb):
         graph.push(np.array([0, 1]), np.array([0, 36]), np.zeros(2))
     with pytest.raises(InputError, match=r"expected integer poses and cameras"):
         graph.push(np.array([0.0, 1.0]), np.array([0, 1]), np.zeros(2))
+
+
+def test_reverse_graph_plays_clips_backwards(small_kb):
+    graph = OnlineLazyNeighbourhoodGraph(small_kb, window=4, k_hat=16, penalty=3.0, reverse=True)
+    graph.path_costs(np.array([12]), np.array([5]), np.array([0.5]))
+    poses = np.array([12, 11, 10, 9, 13])
+    costs = graph.path_costs(poses, np.full(5, 5), np.full(5, 0.25))
+    linked, unlinked = 0.5 + 0.25, 3.0 + 0.25
+    # fed the video backwards, the clip runs backwards: 12 -> 12, 11, 10 but not 9 or 13
+    np.testing.assert_allclose(costs, [linked, linked, linked, unlinked, unlinked])
+
+
+def test_two_way_costs_are_the_best_path_back_and_ahead(kb):
+    rng = np.random.default_rng(0)
+    pts, truth = held_out_queries(kb, rng, 4, noise=0.05)
+    pts[40, 0] = np.nan  # a gap: both graphs restart there
+    nb = query_tracks({"F5": Retriever(kb, "F5")}, pts, list(kb.feature_joints["F5"]), k=128)
+    one = select_neighbours(kb, nb, window=6, k_hat=128)
+    two = select_neighbours(kb, nb, window=6, k_hat=128, two_way=True)
+    np.testing.assert_array_equal(two.valid, nb.valid)
+    assert not two.valid[40] and np.all(two.poses[40] == -1) and np.all(two.weights[40] == 0)
+    # G = forward + backward - d: the forward graph's cost plus the backward graph's on the
+    # reversed video, per node, minus the node's distance counted twice
+    back = OnlineLazyNeighbourhoodGraph(kb, window=6, k_hat=128, reverse=True)
+    t = 20
+    for s in range(39, t - 1, -1):  # frames 39..20 backwards (the gap at 40 resets)
+        behind = back.path_costs(nb.poses[s], nb.cameras[s], nb.distances[s])
+    fwd = {(h, c): g for h, c, g in zip(one.poses[t], one.cameras[t], one.costs[t], strict=True)}
+    order = {(h, c): i for i, (h, c) in enumerate(zip(nb.poses[t], nb.cameras[t], strict=True))}
+    for h, c, g, d in zip(
+        two.poses[t], two.cameras[t], two.costs[t], two.distances[t], strict=True
+    ):
+        assert g == pytest.approx(fwd[(h, c)] + behind[order[(h, c)]] - d)
+    # The centred window helps most where the online graph has no history yet, the first
+    # frames. Measured: best node 21 -> 18 mm off on frames 0-7; 82% -> 100% coherent before
+    # the gap.
+    err = [
+        np.linalg.norm(kb.positions[s.poses[:8, 0]] - truth[:8], axis=-1).mean() for s in (one, two)
+    ]
+    assert err[1] < 0.9 * err[0]
+    assert coherence(kb, two.poses[:40, 0]) > coherence(kb, one.poses[:40, 0]) + 0.1

@@ -53,11 +53,12 @@ def test_ch4_error_on_a_held_out_clip(solver_kb, held_out):
 
 def test_pfv_error_on_a_held_out_clip(solver_kb, held_out):
     pfv = load_solver_config("pfv")
-    assert (pfv.window, pfv.weight_power, pfv.warm_start) == (24, 2.0, "best")
+    assert (pfv.window, pfv.two_way, pfv.weight_power, pfv.warm_start) == (12, True, 2.0, "best")
     result = solve_motion(solver_kb, held_out.tracks(35.0, 20.0), pfv.with_k(512))
-    # measured 2.92 (2.65 with ch5's window 8 and eq. 5.5 weights on this one view of 40 frames;
-    # on the 9-view protocol the tuned preset is 15% better on walks, VIDEO_RESULTS.md)
-    assert mean_joint_error_cm(result.normalised, held_out.truth) < 3.8
+    # measured 2.64 (one-way OLNG: 2.71 with window 12, 2.92 with window 24; 2.65 with ch5's
+    # window 8 and eq. 5.5 weights on this one view of 40 frames; on the 9-view protocol the
+    # preset is 10% better on walks than one-way window 24, VIDEO_RESULTS.md)
+    assert mean_joint_error_cm(result.normalised, held_out.truth) < 3.4
 
 
 def test_result_is_smoother_than_per_frame_nearest_neighbours(solver_kb, ch5_front, held_out):
@@ -239,7 +240,11 @@ def test_solver_presets(tmp_path):
     bad.write_text("weight_power = 0\n")
     with pytest.raises(InputError, match="expected weight_power a number > 0, got 0"):
         load_solver_config(str(bad))
+    bad.write_text('two_way = "yes"\n')
+    with pytest.raises(InputError, match="expected two_way true or false, got 'yes'"):
+        load_solver_config(str(bad))
     weights = "[weights]\nprior = 0.3\npose = 0.2\ncontrol = 0.1\nsmooth = 0.07\n"
-    bad.write_text('x_scale = "jac"\nwarm_start = "best"\n' + weights)
+    bad.write_text('x_scale = "jac"\nwarm_start = "best"\ntwo_way = true\n' + weights)
     good = load_solver_config(str(bad))
-    assert (good.x_scale, good.warm_start) == ("jac", "best")
+    assert (good.x_scale, good.warm_start, good.two_way) == ("jac", "best", True)
+    assert not ch5.two_way and not ch4.two_way  # the seed's solvers stay online
