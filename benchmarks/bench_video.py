@@ -118,7 +118,9 @@ def time_retrieval_parts(kb, tracks, config) -> dict:
         nb = query_tracks({"F5": r}, tracks.image_up(), tracks.joint_names, k)
         t1 = time.perf_counter()
         if config.use_olng:
-            select_neighbours(kb, nb, window=config.window, k_hat=min(config.k_hat, k))
+            select_neighbours(
+                kb, nb, window=config.window, k_hat=min(config.k_hat, k), two_way=config.two_way
+            )
         t2 = time.perf_counter()
         knn.append(t1 - t0)
         olng.append(t2 - t1)

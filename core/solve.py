@@ -58,6 +58,9 @@ class SolverConfig:
     scale: float | None = None  # a known pixels-per-metre scale
     camera_sigma: float = 2.0
     kernel_neighbours: int = 64  # ch. 5 kernel terms use the best-weighted neighbours only
+    # Neighbours whose body tilt (the root's up axis from vertical) is far from the previous
+    # result's lose weight, exp(-(difference / tilt_gate_deg)^2); None: no gate (the seed).
+    tilt_gate_deg: float | None = None
 
     def with_k(self, k: int | None) -> "SolverConfig":
         if k is None:
@@ -107,6 +110,11 @@ def load_solver_config(name_or_path: str) -> SolverConfig:
     xs = d.get("x_scale", 1.0)
     if xs != "jac" and not _positive_number(xs):
         raise InputError(f"{path.name}: expected x_scale 'jac' or a number > 0, got {xs!r}")
+    if "tilt_gate_deg" in d and not _positive_number(d["tilt_gate_deg"]):
+        raise InputError(
+            f"{path.name}: expected tilt_gate_deg a number > 0 (degrees), got "
+            f"{d['tilt_gate_deg']!r}"
+        )
     if not isinstance(d.get("two_way", False), bool):
         raise InputError(f"{path.name}: expected two_way true or false, got {d['two_way']!r}")
     if not _positive_number(d.get("weight_power", 1.0)):
@@ -375,6 +383,10 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
             p = _advance(kb, poses[ref], max(t - ref, 0)) if ref < t else poses[ref]
             c, w = cameras[ref], weights[ref]
         nb_rot = _aligned_rotations(kb, p, c, cam.azimuth[t])
+        if config.tilt_gate_deg is not None and t >= 1:
+            w = _tilt_gated(
+                w, _tilt_deg(nb_rot[:, 0]), _tilt_deg(out_rot[t - 1, 0]), config.tilt_gate_deg
+            )
         model = fit_local_model(nb_rot, w, config.n_components)
         ref_q = model.mean.reshape(-1, 4)
         nb_rot = align_hemisphere(nb_rot, ref_q)
@@ -442,6 +454,21 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
         if progress is not None and (t % 10 == 0 or t == m - 1):
             progress((t + 1) / m, f"frame {t + 1}/{m}")
     return out_rot, out_pos, res_px
+
+
+def _tilt_deg(q: np.ndarray) -> np.ndarray:
+    """Angle (...,) in degrees between the root's up axis and the vertical, for root rotations
+    q (..., 4); independent of the heading."""
+    up_z = 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)  # Z component of q rotating +Z
+    return np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0)))
+
+
+def _tilt_gated(w: np.ndarray, tilt: np.ndarray, previous: float, scale_deg: float) -> np.ndarray:
+    """Neighbour weights (K,) times a Gaussian of the tilt change from the previous result: a
+    body cannot turn upside down between two frames, though from straight above an upright and
+    an upside-down figure project alike. Keeps the weights if the gate would remove them all."""
+    gated = w * np.exp(-(((tilt - previous) / scale_deg) ** 2))
+    return gated if gated.max() > 1e-3 * max(w.max(), 1e-12) else w
 
 
 def _start(problem: FrameProblem, prev1, prev2, warm_start: str) -> np.ndarray:

@@ -13,7 +13,16 @@ import pytest
 from core.canonical import CANONICAL_JOINTS
 from core.errors import InputError
 from core.metrics import mean_joint_error_cm
-from core.solve import load_solver_config, retrieve, solve_motion
+from core.solve import (
+    _assemble,
+    _solve_frames,
+    _tilt_deg,
+    _tilt_gated,
+    estimate_camera,
+    load_solver_config,
+    retrieve,
+    solve_motion,
+)
 from core.tracks import Tracks
 
 CH5 = load_solver_config("ch5").with_k(512)
@@ -240,6 +249,11 @@ def test_solver_presets(tmp_path):
     bad.write_text("weight_power = 0\n")
     with pytest.raises(InputError, match="expected weight_power a number > 0, got 0"):
         load_solver_config(str(bad))
+    bad.write_text("tilt_gate_deg = -5\n")
+    with pytest.raises(
+        InputError, match=r"expected tilt_gate_deg a number > 0 \(degrees\), got -5"
+    ):
+        load_solver_config(str(bad))
     bad.write_text('two_way = "yes"\n')
     with pytest.raises(InputError, match="expected two_way true or false, got 'yes'"):
         load_solver_config(str(bad))
@@ -248,3 +262,46 @@ def test_solver_presets(tmp_path):
     good = load_solver_config(str(bad))
     assert (good.x_scale, good.warm_start, good.two_way) == ("jac", "best", True)
     assert not ch5.two_way and not ch4.two_way  # the seed's solvers stay online
+
+
+def test_tilt_of_root_rotations():
+    upright = np.array([1.0, 0.0, 0.0, 0.0])
+    pitched = np.array([np.cos(np.radians(30)), np.sin(np.radians(30)), 0.0, 0.0])  # 60 deg
+    yawed = np.array([np.cos(np.radians(40)), 0.0, 0.0, np.sin(np.radians(40))])
+    upside_down = np.array([0.0, 0.0, 1.0, 0.0])
+    np.testing.assert_allclose(
+        _tilt_deg(np.stack([upright, pitched, yawed, upside_down])), [0, 60, 0, 180], atol=1e-6
+    )
+    w = np.array([1.0, 0.5, 1.0])
+    gated = _tilt_gated(w, np.array([10.0, 55.0, 170.0]), 10.0, 45.0)
+    np.testing.assert_allclose(gated, [1.0, 0.5 * np.exp(-1.0), np.exp(-((160 / 45) ** 2))])
+    # a gate that would remove every neighbour keeps the weights instead
+    np.testing.assert_array_equal(_tilt_gated(w, np.full(3, 180.0), 0.0, 20.0), w)
+
+
+def test_tilt_gate_keeps_the_body_upright_against_upside_down_neighbours(solver_kb, held_out):
+    """From straight above, an upright and an upside-down figure project alike. Here the best
+    half of every frame's neighbours from frame 20 on are upside-down poses of the knowledge base
+    (backflips, cartwheels, rolls): without the gate the solve turns the walker over, with it
+    the body stays upright."""
+    pfv = load_solver_config("pfv").with_k(512)
+    assert pfv.tilt_gate_deg == 45.0 and CH5.tilt_gate_deg is None
+    tracks = held_out.tracks(0.0, 90.0)
+    poses, cameras, weights, valid = retrieve(solver_kb, tracks, pfv)
+    inverted = np.flatnonzero(_tilt_deg(np.asarray(solver_kb.rotations[:, 0], float)) > 150)
+    assert len(inverted) >= 10
+    poses[20:, :128] = np.random.default_rng(0).choice(inverted, (len(poses) - 20, 128))
+    weights[20:, :128] = 1.0
+    tilt, err = {}, {}
+    for gate in (None, 45.0):
+        cfg = replace(pfv, tilt_gate_deg=gate)
+        cam = estimate_camera(solver_kb, tracks, poses, cameras, weights, valid, cfg)
+        rot, pos, res = _solve_frames(
+            solver_kb, tracks, cfg, cam, poses, cameras, weights, valid, None
+        )
+        result = _assemble(solver_kb, tracks, cfg, cam, rot, pos, res)
+        tilt[gate] = _tilt_deg(rot[20:, 0]).mean()
+        err[gate] = mean_joint_error_cm(result.normalised, held_out.truth)
+    # measured: no gate 173 deg, 37.2 cm; gate 12.5 deg, 5.7 cm (2.2 cm with the true neighbours)
+    assert tilt[None] > 120 and err[None] > 20
+    assert tilt[45.0] < 30 and err[45.0] < 8
