@@ -24,6 +24,7 @@ from .errors import InputError
 from .knowledge_base import KnowledgeBase
 from .local_model import align_hemisphere, fit_local_model
 from .olng import select_neighbours
+from .parallel import usable_cores
 from .projection import camera_axes, view_direction
 from .retrieval import Retriever, cached_retriever, query_tracks
 from .skeleton import Motion, Skeleton, forward_kinematics_positions
@@ -277,16 +278,18 @@ _RETRIEVERS: dict = {}
 def retriever_for(kb: KnowledgeBase, feature_set: str) -> Retriever:
     """The kd-tree retriever of a feature set, built once per process; for a knowledge base
     loaded from a folder the tree is also kept there (``retrieval.cached_retriever``) so the
-    next process loads it instead of rebuilding."""
+    next process loads it instead of rebuilding. Its queries (all frames of a clip at once, before
+    the frame-by-frame solve) use every core this process may run on."""
     key = (id(kb), feature_set)
     hit = _RETRIEVERS.get(key)
     if hit is not None and hit[0] is kb:
         return hit[1]
     folder = kb.meta.get("folder")
+    workers = usable_cores()
     if folder and os.access(folder, os.W_OK):
-        r = cached_retriever(kb, folder, feature_set)
+        r = cached_retriever(kb, folder, feature_set, workers=workers)
     else:
-        r = Retriever(kb, feature_set)
+        r = Retriever(kb, feature_set, workers=workers)
     if len(_RETRIEVERS) >= 4:
         _RETRIEVERS.pop(next(iter(_RETRIEVERS)))
     _RETRIEVERS[key] = (kb, r)
