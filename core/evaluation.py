@@ -14,6 +14,7 @@ from . import quaternion as quat
 from .canonical import CANONICAL_JOINTS, CanonicalClip
 from .errors import InputError
 from .knowledge_base import KnowledgeBase, normalise_rotations, normalised_positions
+from .metrics import heading_aligned_joint_error_cm
 from .olng import select_neighbours
 from .retrieval import Retriever, query_tracks
 from .synthetic import synthesize_tracks
@@ -211,6 +212,7 @@ def evaluate_video(
                 )
                 result = solve_motion(kb, tracks, config)
                 err = 100.0 * np.linalg.norm(result.normalised - truth, axis=-1).mean()
+                aligned = heading_aligned_joint_error_cm(result.normalised, truth).mean()
                 # The view the solver estimated vs the true one relative to the figure: a camera
                 # at azimuth az sees a figure turned by its heading h from azimuth az - h.
                 d_az = (result.camera[:, 0] - (az - heading) + 180.0) % 360.0 - 180.0
@@ -222,6 +224,7 @@ def evaluate_video(
                         "elevation": float(el),
                         "noise_px": float(noise),
                         "error_cm": float(err),
+                        "heading_aligned_error_cm": float(aligned),
                         "n_frames": clip.n_frames,
                         "residual_px": float(np.nanmean(result.residual_px)),
                         "azimuth_error_deg": float(np.mean(np.abs(d_az))),

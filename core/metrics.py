@@ -16,6 +16,8 @@
   is aligned to the ground-truth skeleton by a rigid transformation and the average 3D Euclidean
   joint error after alignment is measured", in millimetres.
 - ``per_joint_error_cm``: the per-joint average of Fig. 6.11.
+- ``heading_aligned_joint_error_cm``: eq. 4.13 after the best turn about the vertical per frame,
+  a diagnostic for motions that turn the figure upside down.
 
 All inputs are metres; poses are (n_joints, 3) or batches (n_poses, n_joints, 3).
 """
@@ -53,6 +55,32 @@ def mean_joint_error_cm(pred: np.ndarray, true: np.ndarray, root: int = 0) -> fl
     root : index of the root joint.
     """
     return float(per_frame_joint_error_cm(pred, true, root).mean())
+
+
+def heading_aligned_joint_error_cm(pred: np.ndarray, true: np.ndarray, root: int = 0) -> np.ndarray:
+    """Eq. 4.13 per frame (n_frames,) after turning each root-relative ``pred`` about the
+    vertical (Z) axis through the root onto ``true`` (least squares, one angle per frame).
+
+    A diagnostic beside eq. 4.13 on heading-normalised poses: the twist about Z that removes the
+    heading is ill-conditioned while a figure is upside down (a cartwheel), so there a small
+    difference in the root's tilt can turn the normalised pose by a large angle.
+
+    Parameters
+    ----------
+    pred, true : (n_frames, n_joints, 3) or (n_joints, 3) metres, Z up.
+    root : index of the root joint.
+    """
+    p, t = _pair(pred, true)
+    _check_joint(root, p.shape[1], "root")
+    p = p - p[:, root : root + 1]
+    t = t - t[:, root : root + 1]
+    # the angle maximising sum(t_xy . R p_xy)
+    sin = np.sum(p[..., 0] * t[..., 1] - p[..., 1] * t[..., 0], axis=1)
+    cos = np.sum(p[..., 0] * t[..., 0] + p[..., 1] * t[..., 1], axis=1)
+    theta = np.arctan2(sin, cos)
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    turned = np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1], p[..., 2]], -1)
+    return 100.0 * np.linalg.norm(turned - t, axis=-1).mean(axis=-1)
 
 
 def procrustes_align(pred: np.ndarray, true: np.ndarray, scale: bool = True) -> np.ndarray:

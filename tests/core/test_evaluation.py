@@ -128,6 +128,7 @@ def test_evaluate_video_rows_and_summary(video_result):
         "elevation",
         "noise_px",
         "error_cm",
+        "heading_aligned_error_cm",
         "n_frames",
         "residual_px",
         "azimuth_error_deg",
@@ -138,6 +139,12 @@ def test_evaluate_video_rows_and_summary(video_result):
     assert (row["clip"], row["label"], row["n_frames"]) == ("02_01", "walk", 20)
     # a walk retrieved from three DeepMimic locomotion clips: a few cm, not tens
     assert all(1.0 < x["error_cm"] < 15.0 for x in r["rows"])
+    # a walk stays upright: aligning the heading per frame changes little
+    # (a least-squares turn can raise the mean distance a little; measured -1.2% to +0.6%)
+    assert all(
+        0.8 * x["error_cm"] < x["heading_aligned_error_cm"] < 1.05 * x["error_cm"]
+        for x in r["rows"]
+    )
     assert all(x["fps"] > 0 and np.isfinite(x["residual_px"]) for x in r["rows"])
     # noiseless side-ish views of a walk: the estimated view is within a grid step or so
     assert all(0.0 <= x["elevation_error_deg"] < 30.0 for x in r["rows"])

@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 from core.errors import InputError
 from core.metrics import (
     BACKBONE,
+    heading_aligned_joint_error_cm,
     mean_joint_error_cm,
     per_frame_joint_error_cm,
     per_joint_error_cm,
@@ -76,6 +77,28 @@ def test_mean_joint_error_is_root_relative():
     true = _poses()
     shifted = true + np.random.default_rng(2).normal(size=(8, 1, 3))
     assert mean_joint_error_cm(shifted, true) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_heading_aligned_error_ignores_turns_about_the_vertical_only():
+    true = _poses()
+    turns = Rotation.from_euler("z", np.linspace(-170, 170, 8)[:, None], degrees=True).as_matrix()
+    turned = np.einsum("nik,njk->nji", turns, true - true[:, :1]) + 5.0  # about the root, moved
+    np.testing.assert_allclose(heading_aligned_joint_error_cm(turned, true), 0.0, atol=1e-9)
+    assert mean_joint_error_cm(turned, true) > 10.0
+    # a tilt is not forgiven: 20 degrees about X give the same error with or without alignment
+    # when the pose is symmetric about the vertical axis through the root
+    column = np.zeros((1, 3, 3))
+    column[0, 1:, 2] = [0.5, 1.0]
+    tilted = np.einsum(
+        "ik,njk->nji", Rotation.from_euler("x", 20, degrees=True).as_matrix(), column
+    )
+    expected = per_frame_joint_error_cm(tilted, column)
+    np.testing.assert_allclose(heading_aligned_joint_error_cm(tilted, column), expected)
+    assert expected[0] > 5.0
+    # noise without a turn: the least-squares turn is small and the error about the same
+    pred = true + np.random.default_rng(3).normal(0.0, 0.05, true.shape)
+    ratio = heading_aligned_joint_error_cm(pred, true) / per_frame_joint_error_cm(pred, true)
+    assert np.all((ratio > 0.8) & (ratio < 1.05))  # measured 0.89-1.00
 
 
 def test_one_centimetre_on_one_joint_gives_one_over_j():
