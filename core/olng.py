@@ -221,15 +221,7 @@ class OnlineLazyNeighbourhoodGraph:
 
     def _gap(self, k: int) -> Selection:
         self.reset()
-        n = min(self.k_hat, k)
-        return Selection(
-            poses=np.full((1, n), -1, dtype=np.int64),
-            cameras=np.full((1, n), -1, dtype=np.int64),
-            costs=np.full((1, n), np.inf),
-            weights=np.zeros((1, n)),
-            distances=np.full((1, n), np.inf),
-            valid=np.zeros(1, dtype=bool),
-        )
+        return _no_selection(min(self.k_hat, k))
 
     def _check(self, poses: Any, cameras: Any, distances: Any) -> tuple[np.ndarray, ...]:
         poses = np.asarray(poses)
@@ -359,6 +351,18 @@ class OnlineLazyNeighbourhoodGraph:
         return value[rows, j], node[rows, j]
 
 
+def _no_selection(n: int) -> Selection:
+    """The (1, n) selection of a frame without neighbours."""
+    return Selection(
+        poses=np.full((1, n), -1, dtype=np.int64),
+        cameras=np.full((1, n), -1, dtype=np.int64),
+        costs=np.full((1, n), np.inf),
+        weights=np.zeros((1, n)),
+        distances=np.full((1, n), np.inf),
+        valid=np.zeros(1, dtype=bool),
+    )
+
+
 def _select(poses, cameras, distances, costs, k_hat: int) -> Selection:
     """The k_hat nodes of one frame with the lowest cost, weighted by eq. 5.5; (1, n) arrays."""
     n = min(k_hat, len(costs))
@@ -426,14 +430,12 @@ def select_neighbours(
     behind = [back.path_costs(*frame(t)) for t in reversed(range(len(poses)))][::-1]
     out = []
     for t in range(len(poses)):
-        p, c, d = frame(t)
         if not neighbours.valid[t]:
-            out.append(graph._gap(len(p)))
+            out.append(_no_selection(min(k_hat, poses.shape[1])))
             continue
-        d = np.asarray(d, dtype=np.float64)
+        p, c, d = (np.asarray(a) for a in frame(t))
+        d = d.astype(np.float64)
         out.append(
-            _select(
-                np.asarray(p, np.int64), np.asarray(c, np.int64), d, ahead[t] + behind[t] - d, k_hat
-            )
+            _select(p.astype(np.int64), c.astype(np.int64), d, ahead[t] + behind[t] - d, k_hat)
         )
     return _concatenate(out)
