@@ -390,6 +390,7 @@ def select_neighbours(
     penalty_quantile: float = 0.9,
     penalty: float | None = None,
     two_way: bool = False,
+    progress=None,
 ) -> Selection:
     """Run the OLNG over a whole clip of retrieved neighbours.
 
@@ -404,6 +405,8 @@ def select_neighbours(
         by its best path through it, back and ahead: G = G_forward + G_backward - d(t, k), a
         window of 2 * window - 1 frames centred on t. Needs the whole clip (offline), and costs
         a second graph pass.
+    progress : optional callable(fraction) called every 64 frames of each pass and at the end;
+        raising from it stops the selection.
 
     Returns
     -------
@@ -421,13 +424,30 @@ def select_neighbours(
             return poses[t], neighbours.cameras[t], neighbours.distances[t]
         return invalid, invalid, gap
 
+    m = len(poses)
+    passes = 2 if two_way else 1
+
+    def tick(done: int) -> None:  # done: frames through all passes so far
+        if progress is not None and (done % 64 == 0 or done == passes * m):
+            progress(done / (passes * m))
+
     if not two_way:
-        return _concatenate([graph.push(*frame(t)) for t in range(len(poses))])
+        out = []
+        for t in range(m):
+            out.append(graph.push(*frame(t)))
+            tick(t + 1)
+        return _concatenate(out)
     back = OnlineLazyNeighbourhoodGraph(
         kb, window, k_hat, max_step, penalty_quantile, penalty, reverse=True
     )
-    ahead = [graph.path_costs(*frame(t)) for t in range(len(poses))]
-    behind = [back.path_costs(*frame(t)) for t in reversed(range(len(poses)))][::-1]
+    ahead, behind = [], []
+    for t in range(m):
+        ahead.append(graph.path_costs(*frame(t)))
+        tick(t + 1)
+    for t in reversed(range(m)):
+        behind.append(back.path_costs(*frame(t)))
+        tick(2 * m - t)
+    behind.reverse()
     out = []
     for t in range(len(poses)):
         if not neighbours.valid[t]:

@@ -26,7 +26,7 @@ from .local_model import align_hemisphere, fit_local_model
 from .olng import select_neighbours
 from .parallel import usable_cores
 from .projection import camera_axes, view_direction
-from .retrieval import Retriever, cached_retriever, query_tracks
+from .retrieval import Neighbours, Retriever, cached_retriever, query_tracks
 from .skeleton import Motion, Skeleton, forward_kinematics_positions
 from .tracks import Tracks
 
@@ -296,15 +296,36 @@ def retriever_for(kb: KnowledgeBase, feature_set: str) -> Retriever:
     return r
 
 
-def retrieve(kb: KnowledgeBase, tracks: Tracks, config: SolverConfig):
-    """kNN (+ OLNG) neighbours per frame: (poses, cameras, weights, valid), (M, K_hat)."""
+_QUERY_CHUNK = 256  # frames per kNN batch between progress reports
+_RETRIEVAL_SHARE = 0.2  # of a solve's progress: retrieval (kNN + OLNG), then the frames
+
+
+def retrieve(kb: KnowledgeBase, tracks: Tracks, config: SolverConfig, progress=None):
+    """kNN (+ OLNG) neighbours per frame: (poses, cameras, weights, valid), (M, K_hat).
+
+    progress: optional callable(fraction) — the kNN queries are the first half, the OLNG the
+    second; raising from it stops the retrieval.
+    """
     usable = _check_tracks(kb, tracks)
     retrievers = {name: retriever_for(kb, name) for name in usable}
     k = min(config.k, min(r.n_rows for r in retrievers.values()))
-    nb = query_tracks(retrievers, tracks.image_up(), tracks.joint_names, k)
+    points = tracks.image_up()
+    parts = []
+    for s in range(0, len(points), _QUERY_CHUNK):
+        parts.append(query_tracks(retrievers, points[s : s + _QUERY_CHUNK], tracks.joint_names, k))
+        if progress is not None:
+            progress(0.5 * min(s + _QUERY_CHUNK, len(points)) / len(points))
+    nb = Neighbours(
+        *(np.concatenate([getattr(p, f) for p in parts]) for f in Neighbours.__dataclass_fields__)
+    )
     if config.use_olng:
         sel = select_neighbours(
-            kb, nb, window=config.window, k_hat=min(config.k_hat, k), two_way=config.two_way
+            kb,
+            nb,
+            window=config.window,
+            k_hat=min(config.k_hat, k),
+            two_way=config.two_way,
+            progress=None if progress is None else (lambda f: progress(0.5 + 0.5 * f)),
         )
         return sel.poses, sel.cameras, sel.weights**config.weight_power, sel.valid
     kh = min(config.k_hat, k)
@@ -342,17 +363,30 @@ def solve_motion(
 ) -> SolveResult:
     """Reconstruct a full-body motion from 2D tracks.
 
-    progress: optional callable(fraction, message), called every few frames; raising from it
-    (e.g. KeyboardInterrupt) cancels the solve with nothing half-made.
+    progress: optional callable(fraction, message), called during retrieval (the first fifth:
+    every 256 frames of kNN and 64 of OLNG) and every few solved frames; raising from it (e.g.
+    KeyboardInterrupt) cancels the solve with nothing half-made.
     """
     config = config or load_solver_config("ch5")
     t0 = time.perf_counter()
-    poses, cameras, weights, valid = retrieve(kb, tracks, config)
+    report = None
+    if progress is not None:
+
+        def report(fraction: float) -> None:
+            progress(_RETRIEVAL_SHARE * fraction, "retrieval")
+
+    poses, cameras, weights, valid = retrieve(kb, tracks, config, progress=report)
     t1 = time.perf_counter()
     cam = estimate_camera(kb, tracks, poses, cameras, weights, valid, config)
     t2 = time.perf_counter()
+    per_frame = None
+    if progress is not None:
+
+        def per_frame(fraction: float, message: str) -> None:
+            progress(_RETRIEVAL_SHARE + (1.0 - _RETRIEVAL_SHARE) * fraction, message)
+
     rot, pos, res_px = _solve_frames(
-        kb, tracks, config, cam, poses, cameras, weights, valid, progress
+        kb, tracks, config, cam, poses, cameras, weights, valid, per_frame
     )
     rot, pos = _blend_gaps(kb, rot, pos, valid)
     t3 = time.perf_counter()

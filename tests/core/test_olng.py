@@ -220,3 +220,13 @@ def test_two_way_costs_are_the_best_path_back_and_ahead(kb):
     ]
     assert err[1] < 0.9 * err[0]
     assert coherence(kb, two.poses[:40, 0]) > coherence(kb, one.poses[:40, 0]) + 0.1
+
+
+def test_selection_reports_progress_through_both_passes(kb):
+    rng = np.random.default_rng(0)
+    pts, _ = held_out_queries(kb, rng, 1, noise=0.05)
+    nb = Retriever(kb, "F5").query(pts, k=64)  # 100 frames
+    for two_way, expected in ((False, [0.64, 1.0]), (True, [0.32, 0.64, 0.96, 1.0])):
+        seen = []
+        select_neighbours(kb, nb, window=6, k_hat=16, two_way=two_way, progress=seen.append)
+        np.testing.assert_allclose(seen, expected)

@@ -305,3 +305,29 @@ def test_tilt_gate_keeps_the_body_upright_against_upside_down_neighbours(solver_
     # measured: no gate 173 deg, 37.2 cm; gate 12.5 deg, 5.7 cm (2.2 cm with the true neighbours)
     assert tilt[None] > 120 and err[None] > 20
     assert tilt[45.0] < 30 and err[45.0] < 8
+
+
+def test_progress_covers_retrieval_then_frames_and_cancels_in_retrieval(solver_kb, held_out):
+    tracks = held_out.tracks(35.0, 20.0)
+    pfv = load_solver_config("pfv").with_k(512)
+    calls = []
+    solve_motion(solver_kb, tracks, pfv, progress=lambda f, msg: calls.append((f, msg)))
+    fractions = [f for f, _ in calls]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    retrieval = [f for f, msg in calls if msg == "retrieval"]
+    # the kNN batch (40 frames: one) and the two OLNG passes' end, in the first fifth
+    assert len(retrieval) >= 2 and max(retrieval) == pytest.approx(0.2)
+    assert all(f > 0.2 for f, msg in calls if msg != "retrieval")
+
+    class StopError(Exception):
+        pass
+
+    seen = []
+
+    def stop_in_retrieval(fraction: float, message: str) -> None:
+        seen.append(message)
+        raise StopError
+
+    with pytest.raises(StopError):
+        solve_motion(solver_kb, tracks, pfv, progress=stop_in_retrieval)
+    assert seen == ["retrieval"]  # stopped before any frame was solved
