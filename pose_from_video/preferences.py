@@ -9,9 +9,14 @@ from bpy.props import EnumProperty, StringProperty
 from . import paths
 
 SOLVER_PRESETS = (
-    ("pfv", "Pose from Video", "The ch. 5 solver weighted towards the 2D evidence (pfv.toml)"),
-    ("ch5", "Chapter 5", "Solver settings of presets/solver/ch5.toml"),
-    ("ch4", "Chapter 4", "Solver settings of presets/solver/ch4.toml"),
+    (
+        "pfv",
+        "Pose from Video",
+        "The ch. 5 solver weighted towards the 2D evidence, looking ahead in the clip and keeping "
+        "the body from flipping over (pfv.toml; the most accurate)",
+    ),
+    ("ch5", "Chapter 5", "The seed's ch. 5 solver, online frame by frame (ch5.toml)"),
+    ("ch4", "Chapter 4", "The seed's ch. 4 solver: kNN and a Mahalanobis prior (ch4.toml)"),
 )
 
 
