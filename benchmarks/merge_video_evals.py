@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from video_tables import SEED5, class_means, fmt  # noqa: E402
 
-from core.evaluation import draw_heatmap  # noqa: E402
+from core.evaluation import draw_heatmap, view_grid  # noqa: E402
 
 
 def merge(parts: list[dict]) -> dict:
@@ -35,17 +35,7 @@ def merge(parts: list[dict]) -> dict:
     noises = sorted({r["noise_px"] for r in rows})
     az = sorted({r["azimuth"] for r in rows})
     el = sorted({r["elevation"] for r in rows})
-    grid = np.full((len(noises), len(el), len(az)), np.nan)
-    for n, noise in enumerate(noises):
-        for i, e in enumerate(el):
-            for j, a in enumerate(az):
-                errs = [
-                    r["error_cm"]
-                    for r in rows
-                    if (r["noise_px"], r["elevation"], r["azimuth"]) == (noise, e, a)
-                ]
-                if errs:
-                    grid[n, i, j] = np.mean(errs)
+    grid = view_grid(rows, noises, az, el)
     return {
         "config": configs.pop(),
         "noises": noises,

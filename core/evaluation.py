@@ -247,15 +247,7 @@ def evaluate_video(
         }
     az_axis = sorted({float(a) for a in views[:, 0]})
     el_axis = sorted({float(e) for e in views[:, 1]})
-    # The mean over clips per view (a running pairwise mean would weight later clips more).
-    sums = np.zeros((len(noises), len(el_axis), len(az_axis)))
-    count = np.zeros_like(sums)
-    for n, noise in enumerate(noises):
-        for r in (r for r in rows if r["noise_px"] == noise):
-            i, j = el_axis.index(r["elevation"]), az_axis.index(r["azimuth"])
-            sums[n, i, j] += r["error_cm"]
-            count[n, i, j] += 1
-    grid = np.where(count > 0, sums / np.maximum(count, 1), np.nan)
+    grid = view_grid(rows, noises, az_axis, el_axis)
     return {
         "config": getattr(config, "name", str(config)),
         "noises": list(noises),
@@ -265,6 +257,21 @@ def evaluate_video(
         "summary": summary,
         "rows": rows,
     }
+
+
+def view_grid(rows: list[dict], noises, azimuths, elevations) -> np.ndarray:
+    """Mean ``error_cm`` over the clips per view, (n_noises, n_elevations, n_azimuths); NaN
+    where no row has that view. ``rows`` are ``evaluate_video`` rows whose views lie on the
+    given axes (a running pairwise mean would weight later clips more)."""
+    az_axis, el_axis = list(azimuths), list(elevations)
+    sums = np.zeros((len(noises), len(el_axis), len(az_axis)))
+    count = np.zeros_like(sums)
+    for n, noise in enumerate(noises):
+        for r in (r for r in rows if r["noise_px"] == noise):
+            i, j = el_axis.index(r["elevation"]), az_axis.index(r["azimuth"])
+            sums[n, i, j] += r["error_cm"]
+            count[n, i, j] += 1
+    return np.where(count > 0, sums / np.maximum(count, 1), np.nan)
 
 
 def draw_heatmap(grid_cm: np.ndarray, azimuths, elevations, path, title: str = "") -> None:
