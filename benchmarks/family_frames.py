@@ -55,6 +55,28 @@ def mean_rotation(q: np.ndarray) -> np.ndarray:
     return m * np.sign(m[0])
 
 
+def joint_corrections(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(J, 4) per joint, the one rotation c that best takes b to a (a ~ b c), for matched global
+    rotations a, b (n, J, 4)."""
+    return np.array(
+        [mean_rotation(quat.multiply(quat.conjugate(b[:, j]), a[:, j])) for j in range(a.shape[1])]
+    )
+
+
+def angle_deg(q: np.ndarray) -> np.ndarray:
+    """Rotation angles (...,) in degrees of unit quaternions q (..., 4)."""
+    return np.degrees(2.0 * np.arccos(np.clip(np.abs(q[..., 0]), 0.0, 1.0)))
+
+
+def paired_trial(trial: str) -> tuple[np.ndarray, np.ndarray]:
+    """Heading-free global rotations (n, 19, 4) of one CMU trial as cgspeed Daz BVH and as its
+    DeepMimic retarget, cut to the shorter."""
+    daz = load_clip(DATA / "cmu_bvh" / "daz" / f"{trial}.bvh")
+    dm = load_clip(DATA / "cmu_deepmimic" / f"{trial}.txt")
+    n = min(daz.n_frames, dm.n_frames)
+    return unyawed(daz.global_rotations[:n]), unyawed(dm.global_rotations[:n])
+
+
 def normalised(g: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Normalised positions (n, 19, 3) of global rotations g on ``offsets``."""
     local = quat.canonical_hemisphere(local_from_global_rotations(CANONICAL_PARENTS, g), axis=0)
@@ -66,27 +88,12 @@ def main() -> int:
     ap.add_argument("--kb", type=Path, required=True, help="a knowledge base (its offsets)")
     args = ap.parse_args()
     offsets = np.asarray(load_knowledge_base(args.kb).offsets)
-    pairs = {}
-    for trial in TRIALS:
-        daz = load_clip(DATA / "cmu_bvh" / "daz" / f"{trial}.bvh")
-        dm = load_clip(DATA / "cmu_deepmimic" / f"{trial}.txt")
-        n = min(daz.n_frames, dm.n_frames)
-        pairs[trial] = (unyawed(daz.global_rotations[:n]), unyawed(dm.global_rotations[:n]))
+    pairs = {trial: paired_trial(trial) for trial in TRIALS}
     fit, test = TRIALS[0::2], TRIALS[1::2]
-    correction = np.array(
-        [
-            mean_rotation(
-                np.concatenate(
-                    [
-                        quat.multiply(quat.conjugate(b[:, j]), a[:, j])
-                        for a, b in (pairs[t] for t in fit)
-                    ]
-                )
-            )
-            for j in range(len(CANONICAL_JOINTS))
-        ]
+    correction = joint_corrections(
+        np.concatenate([pairs[t][0] for t in fit]), np.concatenate([pairs[t][1] for t in fit])
     )
-    degrees = np.degrees(2.0 * np.arccos(np.clip(np.abs(correction[:, 0]), 0.0, 1.0)))
+    degrees = angle_deg(correction)
     print("correction per joint, degrees (fitted on " + " ".join(fit) + "):")
     print("  " + ", ".join(f"{n} {d:.1f}" for n, d in zip(CANONICAL_JOINTS, degrees, strict=True)))
     print("\n| half | trial | frames | Daz vs DeepMimic cm | after the correction cm |")

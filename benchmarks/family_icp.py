@@ -25,11 +25,19 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from family_frames import DATA, TRIALS, mean_rotation, normalised, unyawed  # noqa: E402
+from family_frames import (  # noqa: E402
+    DATA,
+    TRIALS,
+    angle_deg,
+    joint_corrections,
+    normalised,
+    paired_trial,
+    unyawed,
+)
 
 from core import quaternion as quat  # noqa: E402
 from core.knowledge_base import average_offsets  # noqa: E402
-from core.mocap import load_clip, load_library  # noqa: E402
+from core.mocap import load_library  # noqa: E402
 
 TEST = ["cmu_02_01", "cmu_07_02", "cmu_09_03", "cmu_13_11", "cmu_49_06", "humanoid3d_dance_a"]
 REFERENCE = "cgspeed_daz"
@@ -43,13 +51,7 @@ def fit_correction(ref: np.ndarray, tree: cKDTree, poses: np.ndarray, offsets, q
         p = normalised(quat.multiply(poses, corr[None]), offsets).reshape(len(poses), -1)
         d, i = tree.query(p, k=1)
         keep = d <= np.quantile(d, quantile)
-        a, b = ref[i[keep]], poses[keep]
-        corr = np.array(
-            [
-                mean_rotation(quat.multiply(quat.conjugate(b[:, j]), a[:, j]))
-                for j in range(poses.shape[1])
-            ]
-        )
+        corr = joint_corrections(ref[i[keep]], poses[keep])
     return corr, float(np.median(d) / np.sqrt(poses.shape[1]))
 
 
@@ -88,15 +90,12 @@ def main() -> int:
         if len(poses) > args.max_poses:
             poses = poses[rng.choice(len(poses), args.max_poses, replace=False)]
         corr, d = fit_correction(ref, tree, poses, offsets, args.quantile, args.iterations)
-        deg = np.degrees(2.0 * np.arccos(np.clip(np.abs(corr[:, 0]), 0.0, 1.0)))
+        deg = angle_deg(corr)
         print(f"| {fam} | {len(poses)} | {100 * d:.1f} | {deg.max():.1f} |")
         corrections[fam] = corr
     before, after = [], []
     for t in TRIALS:
-        a_clip = load_clip(DATA / "cmu_bvh" / "daz" / f"{t}.bvh")
-        b_clip = load_clip(DATA / "cmu_deepmimic" / f"{t}.txt")
-        n = min(a_clip.n_frames, b_clip.n_frames)
-        a, b = unyawed(a_clip.global_rotations[:n]), unyawed(b_clip.global_rotations[:n])
+        a, b = paired_trial(t)
         pa = normalised(a, offsets)
         fixed = quat.multiply(b, corrections["deepmimic_humanoid3d"][None])
         before.append(100 * np.linalg.norm(pa - normalised(b, offsets), axis=-1).mean())
