@@ -359,13 +359,20 @@ def estimate_camera(kb, tracks, poses, cameras, weights, valid, config) -> Video
 
 
 def solve_motion(
-    kb: KnowledgeBase, tracks: Tracks, config: SolverConfig | None = None, progress=None
+    kb: KnowledgeBase,
+    tracks: Tracks,
+    config: SolverConfig | None = None,
+    progress=None,
+    neighbours: tuple | None = None,
 ) -> SolveResult:
     """Reconstruct a full-body motion from 2D tracks.
 
     progress: optional callable(fraction, message), called during retrieval (the first fifth:
     every 256 frames of kNN and 64 of OLNG) and every few solved frames; raising from it (e.g.
     KeyboardInterrupt) cancels the solve with nothing half-made.
+    neighbours: optional (poses, cameras, weights, valid) to solve from instead of retrieving,
+    shaped like :func:`retrieve`'s result — (M, K) pose and camera indices, (M, K) weights,
+    (M,) frames that have neighbours (e.g. another retrieval, or an oracle in a benchmark).
     """
     config = config or load_solver_config("ch5")
     t0 = time.perf_counter()
@@ -375,7 +382,11 @@ def solve_motion(
         def report(fraction: float) -> None:
             progress(_RETRIEVAL_SHARE * fraction, "retrieval")
 
-    poses, cameras, weights, valid = retrieve(kb, tracks, config, progress=report)
+    if neighbours is None:
+        poses, cameras, weights, valid = retrieve(kb, tracks, config, progress=report)
+    else:
+        _check_tracks(kb, tracks)
+        poses, cameras, weights, valid = _checked_neighbours(kb, tracks, neighbours)
     t1 = time.perf_counter()
     cam = estimate_camera(kb, tracks, poses, cameras, weights, valid, config)
     t2 = time.perf_counter()
@@ -398,6 +409,42 @@ def solve_motion(
         "total": time.perf_counter() - t0,
     }
     return SolveResult(**{**result.__dict__, "seconds": seconds})
+
+
+def _checked_neighbours(kb: KnowledgeBase, tracks: Tracks, neighbours: tuple):
+    """Given neighbours as (poses, cameras, weights, valid), checked against the knowledge base
+    and the clip's frame count."""
+    try:
+        poses, cameras, weights, valid = neighbours
+    except (TypeError, ValueError):
+        raise InputError(
+            "expected neighbours as (poses, cameras, weights, valid), got "
+            f"{type(neighbours).__name__}"
+        ) from None
+    poses, cameras = np.asarray(poses), np.asarray(cameras)
+    weights, valid = np.asarray(weights, dtype=np.float64), np.asarray(valid, dtype=bool)
+    m = tracks.n_frames
+    if poses.ndim != 2 or len(poses) != m or poses.shape[1] == 0:
+        raise InputError(f"expected neighbour poses of shape ({m}, K), got {poses.shape}")
+    if cameras.shape != poses.shape or weights.shape != poses.shape or valid.shape != (m,):
+        raise InputError(
+            f"expected cameras and weights of shape {poses.shape} and valid of shape ({m},), "
+            f"got {cameras.shape}, {weights.shape}, {valid.shape}"
+        )
+    if not valid.any():
+        raise InputError("expected at least one frame with neighbours, got none")
+    ok = valid[:, None]
+    n_poses, n_cams = len(kb.positions), len(kb.cameras)
+    bad_index = ((poses < 0) | (poses >= n_poses) | (cameras < 0) | (cameras >= n_cams)) & ok
+    if bad_index.any() or not np.issubdtype(poses.dtype, np.integer):
+        raise InputError(
+            f"expected integer pose indices in [0, {n_poses}) and camera indices in "
+            f"[0, {n_cams}) on valid frames, got {int(bad_index.sum())} out of range "
+            f"(dtype {poses.dtype})"
+        )
+    if (~np.isfinite(weights) | (weights < 0))[valid].any():
+        raise InputError("expected finite non-negative neighbour weights, got NaN/inf/negative")
+    return poses, cameras, weights, valid
 
 
 def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progress):

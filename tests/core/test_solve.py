@@ -5,6 +5,7 @@ DeepMimic + CMU Daz without 02_01, 20 x 15 degree camera grid) on 40 frames of 0
 tolerances sit about 30% above them.
 """
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -14,11 +15,8 @@ from core.canonical import CANONICAL_JOINTS
 from core.errors import InputError
 from core.metrics import mean_joint_error_cm
 from core.solve import (
-    _assemble,
-    _solve_frames,
     _tilt_deg,
     _tilt_gated,
-    estimate_camera,
     load_solver_config,
     retrieve,
     solve_motion,
@@ -295,12 +293,8 @@ def test_tilt_gate_keeps_the_body_upright_against_upside_down_neighbours(solver_
     tilt, err = {}, {}
     for gate in (None, 45.0):
         cfg = replace(pfv, tilt_gate_deg=gate)
-        cam = estimate_camera(solver_kb, tracks, poses, cameras, weights, valid, cfg)
-        rot, pos, res = _solve_frames(
-            solver_kb, tracks, cfg, cam, poses, cameras, weights, valid, None
-        )
-        result = _assemble(solver_kb, tracks, cfg, cam, rot, pos, res)
-        tilt[gate] = _tilt_deg(rot[20:, 0]).mean()
+        result = solve_motion(solver_kb, tracks, cfg, neighbours=(poses, cameras, weights, valid))
+        tilt[gate] = _tilt_deg(result.rotations[20:, 0]).mean()
         err[gate] = mean_joint_error_cm(result.normalised, held_out.truth)
     # measured: no gate 173 deg, 37.2 cm; gate 12.5 deg, 5.7 cm (2.2 cm with the true neighbours)
     assert tilt[None] > 120 and err[None] > 20
@@ -331,3 +325,33 @@ def test_progress_covers_retrieval_then_frames_and_cancels_in_retrieval(solver_k
     with pytest.raises(StopError):
         solve_motion(solver_kb, tracks, pfv, progress=stop_in_retrieval)
     assert seen == ["retrieval"]  # stopped before any frame was solved
+
+
+def test_solving_from_given_neighbours_is_the_same_as_retrieving_them(solver_kb, held_out):
+    tracks = held_out.tracks(35.0, 20.0)
+    pfv = load_solver_config("pfv").with_k(512)
+    given = retrieve(solver_kb, tracks, pfv)
+    a = solve_motion(solver_kb, tracks, pfv)
+    b = solve_motion(solver_kb, tracks, pfv, neighbours=given)
+    np.testing.assert_allclose(b.positions, a.positions, atol=1e-6)
+    np.testing.assert_allclose(b.residual_px, a.residual_px, atol=1e-6)
+
+
+def test_given_neighbours_are_checked(solver_kb, good_tracks):
+    pfv = load_solver_config("pfv").with_k(512)
+    m = good_tracks.n_frames
+    poses = np.zeros((m, 8), dtype=np.int64)
+    cams, w, ok = np.zeros_like(poses), np.ones((m, 8)), np.ones(m, dtype=bool)
+    n_poses = len(solver_kb.positions)
+    bad = {
+        "a list of two": ([poses, cams], "expected neighbours as"),
+        "frames short": ((poses[:-1], cams[:-1], w[:-1], ok[:-1]), f"shape ({m}, K)"),
+        "cameras mis-shaped": ((poses, cams[:, :4], w, ok), "expected cameras and weights"),
+        "pose out of range": ((poses + n_poses, cams, w, ok), f"[0, {n_poses})"),
+        "float indices": ((poses.astype(float), cams, w, ok), "integer pose indices"),
+        "NaN weight": ((poses, cams, np.where(np.eye(m, 8) > 0, np.nan, w), ok), "NaN"),
+        "no valid frame": ((poses, cams, w, ~ok), "at least one frame"),
+    }
+    for given, message in bad.values():
+        with pytest.raises(InputError, match=re.escape(message)):
+            solve_motion(solver_kb, good_tracks, pfv, neighbours=given)
