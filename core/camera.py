@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.optimize import least_squares
 
 from .errors import InputError
 from .projection import camera_axes
@@ -209,3 +210,59 @@ def fit_scale_and_root(
     root[:, 0] = _fill_gaps_linear(root[:, 0])
     root[:, 1] = _fill_gaps_linear(root[:, 1])
     return s, root
+
+
+def fit_orthographic_view(
+    points_3d: np.ndarray, points_up: np.ndarray
+) -> tuple[float, float, float, np.ndarray]:
+    """The scaled orthographic camera that sees known 3D points where they were tracked.
+
+    Solves x = s * camera_axes(azimuth, elevation) @ X + b in the least-squares sense: a grid
+    search over the view, then a bounded least-squares refinement of (azimuth, elevation, log s)
+    with b in closed form. The camera is upright (no roll), as everywhere in the solver.
+
+    Parameters
+    ----------
+    points_3d : (n, 3) metres, Z up, n >= 3 not all on one line.
+    points_up : (n, 2) the same points in the image, (right, up) pixels.
+
+    Returns
+    -------
+    azimuth, elevation : degrees (azimuth in [0, 360), elevation in [-90, 90]).
+    scale : pixels per metre.
+    offset : (2,) b, the image position of the 3D origin, pixels.
+    """
+    x3 = np.asarray(points_3d, dtype=np.float64)
+    x2 = np.asarray(points_up, dtype=np.float64)
+    if x3.ndim != 2 or x3.shape[1] != 3 or x2.shape != (len(x3), 2):
+        raise InputError(
+            f"expected points_3d (n, 3) and points_up (n, 2), got {x3.shape} and {x2.shape}"
+        )
+    if not (np.isfinite(x3).all() and np.isfinite(x2).all()):
+        raise InputError("expected finite points for the camera fit, got NaN/inf")
+    c3, c2 = x3 - x3.mean(axis=0), x2 - x2.mean(axis=0)
+    sv = np.linalg.svd(c3, compute_uv=False) if len(x3) >= 3 else np.zeros(1)
+    if len(x3) < 3 or sv[1] < 1e-3 * max(sv[0], 1e-12):
+        raise InputError(
+            f"expected at least 3 tracked points not on one line for the camera fit, got {len(x3)}"
+            + (" on a line" if len(x3) >= 3 else "")
+        )
+
+    def residual(v: np.ndarray) -> np.ndarray:
+        p = c3 @ camera_axes(v[0], v[1]).T
+        return (c2 - np.exp(v[2]) * p).ravel()
+
+    best = None
+    for az in np.arange(0.0, 360.0, 15.0):
+        for el in np.arange(-90.0, 90.1, 15.0):
+            p = c3 @ camera_axes(az, el).T
+            s = max(np.sum(c2 * p) / max(np.sum(p * p), 1e-12), 1e-9)
+            cost = np.sum((c2 - s * p) ** 2)
+            if best is None or cost < best[0]:
+                best = (cost, np.array([az, el, np.log(s)]))
+    lo, hi = [-np.inf, -90.0, -np.inf], [np.inf, 90.0, np.inf]  # an upright camera
+    v = least_squares(residual, np.clip(best[1], lo, hi), bounds=(lo, hi)).x
+    az, el = float(v[0]), float(v[1])
+    scale = float(np.exp(v[2]))
+    offset = x2.mean(axis=0) - scale * camera_axes(az, el) @ x3.mean(axis=0)
+    return az % 360.0, el, scale, offset

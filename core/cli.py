@@ -7,6 +7,7 @@ Commands: ``kb build``, ``kb info``, ``synth``, ``solve video``, ``solve image``
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -144,6 +145,22 @@ def _progress_printer(enabled: bool):
     return progress
 
 
+def _with_intrinsics(config, args: argparse.Namespace):
+    """The solver config with a known focal length / scale from the command line, if given."""
+    from dataclasses import replace
+
+    for name in ("focal_px", "scale"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            flag = "--" + name.replace("_", "-")
+            raise InputError(f"expected {flag} as a positive number, got {value}")
+    return replace(
+        config,
+        focal_px=args.focal_px if args.focal_px is not None else config.focal_px,
+        scale=args.scale if args.scale is not None else config.scale,
+    )
+
+
 def _solve_video(args: argparse.Namespace) -> int:
     from .knowledge_base import load_knowledge_base
     from .solve import load_solver_config, solve_motion
@@ -151,7 +168,7 @@ def _solve_video(args: argparse.Namespace) -> int:
 
     kb = load_knowledge_base(Path(args.kb))
     tracks = read_tracks(Path(args.tracks))
-    config = load_solver_config(args.config).with_k(args.k)
+    config = _with_intrinsics(load_solver_config(args.config).with_k(args.k), args)
     result = solve_motion(kb, tracks, config, progress=_progress_printer(args.progress))
     result.save_npz(Path(args.out))
     if args.bvh:
@@ -339,8 +356,22 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--kb", required=True)
     v.add_argument("--tracks", required=True, help="pose_from_video.tracks/1 JSON")
     v.add_argument("--out", required=True, help="result .npz")
-    v.add_argument("--config", default="ch5", help="solver preset (ch4, ch5) or TOML file")
+    v.add_argument(
+        "--config", default="pfv", help="solver preset (pfv, ch5, ch4) or TOML file (pfv)"
+    )
     v.add_argument("--k", type=int, default=None, help="neighbours retrieved (preset default)")
+    v.add_argument(
+        "--focal-px",
+        type=float,
+        default=None,
+        help="known focal length in pixels (default 1.2 x image width): depth from scale change",
+    )
+    v.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="known pixels per metre at the subject (default: estimated per frame)",
+    )
     v.add_argument("--bvh", default=None, help="also write a BVH file (Y up, metres)")
     v.add_argument("--progress", action="store_true", help="progress lines on stderr")
     v.set_defaults(func=_solve_video)

@@ -10,7 +10,7 @@ depth from the scale change, ground height from the feet).
 import os
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from .camera import VideoCamera, fit_scale_and_root, vote_views
 from .energies import EnergyWeights, FrameProblem
 from .errors import InputError
 from .knowledge_base import KnowledgeBase
+from .known_poses import KnownPoses, anchored_camera, known_poses_from_tracks, to_user_world
 from .local_model import align_hemisphere, fit_local_model
 from .olng import select_neighbours
 from .parallel import usable_cores
@@ -296,6 +297,8 @@ def retriever_for(kb: KnowledgeBase, feature_set: str) -> Retriever:
     return r
 
 
+_CAMERA_SIGMAS = FrameProblem.camera_sigmas  # root offset, heading, log-scale refinement
+_KNOWN_SCALE_SIGMAS = (_CAMERA_SIGMAS[0], _CAMERA_SIGMAS[1], 1e-4)
 _QUERY_CHUNK = 256  # frames per kNN batch between progress reports
 _RETRIEVAL_SHARE = 0.2  # of a solve's progress: retrieval (kNN + OLNG), then the frames
 
@@ -389,6 +392,9 @@ def solve_motion(
         poses, cameras, weights, valid = _checked_neighbours(kb, tracks, neighbours)
     t1 = time.perf_counter()
     cam = estimate_camera(kb, tracks, poses, cameras, weights, valid, config)
+    known = known_poses_from_tracks(kb, tracks)
+    if known is not None:
+        cam = anchored_camera(cam, known)
     t2 = time.perf_counter()
     per_frame = None
     if progress is not None:
@@ -397,11 +403,16 @@ def solve_motion(
             progress(_RETRIEVAL_SHARE + (1.0 - _RETRIEVAL_SHARE) * fraction, message)
 
     rot, pos, res_px = _solve_frames(
-        kb, tracks, config, cam, poses, cameras, weights, valid, per_frame
+        kb, tracks, config, cam, poses, cameras, weights, valid, per_frame, known
     )
-    rot, pos = _blend_gaps(kb, rot, pos, valid)
+    rot, pos = _blend_gaps(kb, rot, pos, valid | _known_mask(known, len(valid)))
     t3 = time.perf_counter()
     result = _assemble(kb, tracks, config, cam, rot, pos, res_px)
+    if known is not None:
+        world, world_rot, root = to_user_world(
+            result.positions, result.rotations, result.root_trajectory, known
+        )
+        result = replace(result, positions=world, rotations=world_rot, root_trajectory=root)
     seconds = {
         "retrieval": t1 - t0,
         "camera": t2 - t1,
@@ -447,8 +458,18 @@ def _checked_neighbours(kb: KnowledgeBase, tracks: Tracks, neighbours: tuple):
     return poses, cameras, weights, valid
 
 
-def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progress):
+def _known_mask(known: KnownPoses | None, m: int) -> np.ndarray:
+    mask = np.zeros(m, dtype=bool)
+    if known is not None:
+        mask[known.frames] = True
+    return mask
+
+
+def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progress, known=None):
+    """Per-frame solve: rotations (M, J, 4), root-relative positions (M, J, 3) in the view frame
+    and the residual (M,) in pixels; refines ``cam`` in place. Known frames take the known pose."""
     m = tracks.n_frames
+    known_at = {} if known is None else {int(t): i for i, t in enumerate(known.frames)}
     j = len(kb.joint_names)
     fidx = kb.joint_indices(tracks.joint_names)
     pts = tracks.image_up()
@@ -459,6 +480,12 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
     last_valid = None
     offsets = np.asarray(kb.offsets)
     for t in range(m):
+        if t in known_at:
+            q = known.rotations[known_at[t]]
+            out_rot[t] = q
+            out_pos[t] = forward_kinematics_positions(kb.parents, q[None], _root_free(offsets))[0]
+            res_px[t] = _residual_px(cam, t, out_pos[t], fidx, pts[t])
+            continue
         if valid[t]:
             p, c, w = poses[t], cameras[t], weights[t]
             last_valid = t
@@ -510,6 +537,8 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
             prev1=None if prev1 is None else prev1.ravel(),
             prev2=None if prev2 is None else prev2.ravel(),
             prev_positions=prev_pos,
+            # a known scale (config.scale) stays as given: its refinement is held ~fixed
+            camera_sigmas=_CAMERA_SIGMAS if config.scale is None else _KNOWN_SCALE_SIGMAS,
         )
         fit = least_squares(
             problem.residual_vector,
@@ -529,15 +558,28 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
         cam.root_px[t] += cam.scale[t] * delta
         cam.scale[t] *= np.exp(rho)
         out_rot[t], out_pos[t] = q[0], xyz[0]
-        present = np.all(np.isfinite(target), axis=-1)
-        if present.any():
-            axes = camera_axes(cam.azimuth[t], cam.elevation[t])  # with the refined heading
-            proj = xyz[0, fidx[present]] @ axes.T
-            err = cam.scale[t] * proj + cam.root_px[t] - pts[t, present]
-            res_px[t] = np.mean(np.linalg.norm(err, axis=-1))
+        res_px[t] = _residual_px(cam, t, xyz[0], fidx, pts[t])  # with the refined heading
         if progress is not None and (t % 10 == 0 or t == m - 1):
             progress((t + 1) / m, f"frame {t + 1}/{m}")
     return out_rot, out_pos, res_px
+
+
+def _residual_px(cam, t: int, xyz: np.ndarray, fidx: np.ndarray, points: np.ndarray) -> float:
+    """Mean 2D distance (pixels) of frame t's tracked points from the projected joints xyz
+    (J, 3); NaN when none is tracked."""
+    present = np.all(np.isfinite(points), axis=-1)
+    if not present.any():
+        return np.nan
+    proj = xyz[fidx[present]] @ camera_axes(cam.azimuth[t], cam.elevation[t]).T
+    err = cam.scale[t] * proj + cam.root_px[t] - points[present]
+    return float(np.mean(np.linalg.norm(err, axis=-1)))
+
+
+def _root_free(offsets: np.ndarray) -> np.ndarray:
+    """(1, J, 3) joint translations of ``offsets`` with the root at the origin."""
+    tra = np.array(offsets, dtype=np.float64)[None]
+    tra[:, 0] = 0.0
+    return tra
 
 
 def _tilt_deg(q: np.ndarray) -> np.ndarray:

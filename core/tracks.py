@@ -12,6 +12,13 @@ Points are pixels with the origin at the top-left corner and y pointing down; ``
 joint that is not visible in that frame. ``keyframes`` (optional) lists the 0-based frames a
 person verified; ``meta`` (optional) is a free JSON object (e.g. the true camera of a synthetic
 clip). ``Tracks.image_up`` is the one place where pixel y-down becomes core's (right, up).
+
+``known_3d`` (optional) gives whole 3D poses the user knows at a few frames (a calibration pose,
+a frame posed by hand, another capture), in metres in any Z-up world frame; the video solver
+takes the camera and the pose of those frames from them and puts its result in that frame::
+
+    "known_3d": {"joints": [all 19 canonical joint names, any order],
+                 "frames": [0, 60], "points": [[[x, y, z], ...19...], [...]]}
 """
 
 import json
@@ -31,7 +38,7 @@ FORMAT = "pose_from_video.tracks/1"
 # Canonical joint names a track may carry.
 TRACK_JOINTS = CANONICAL_JOINTS
 
-_KEYS = ("format", "fps", "image_size", "joints", "frames", "keyframes", "meta")
+_KEYS = ("format", "fps", "image_size", "joints", "frames", "keyframes", "meta", "known_3d")
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +54,9 @@ class Tracks:
     image_size : (width, height) in pixels.
     keyframes : sorted 0-based frames a person verified.
     meta : free JSON-serialisable information (e.g. the true camera of a synthetic clip).
+    known_frames : sorted 0-based frames whose whole 3D pose is known.
+    known_positions : (len(known_frames), 19, 3) float64 metres, Z up, ``CANONICAL_JOINTS``
+        order, in the user's world frame; None when no frame is known.
     """
 
     points: np.ndarray
@@ -55,6 +65,8 @@ class Tracks:
     image_size: tuple[int, int]
     keyframes: tuple[int, ...] = ()
     meta: dict = field(default_factory=dict)
+    known_frames: tuple[int, ...] = ()
+    known_positions: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         names = tuple(self.joint_names)
@@ -86,6 +98,9 @@ class Tracks:
         object.__setattr__(self, "fps", fps)
         object.__setattr__(self, "image_size", size)
         object.__setattr__(self, "keyframes", keys)
+        frames, known = _check_known(self.known_frames, self.known_positions, points.shape[0])
+        object.__setattr__(self, "known_frames", frames)
+        object.__setattr__(self, "known_positions", known)
 
     @property
     def n_frames(self) -> int:
@@ -120,6 +135,8 @@ class Tracks:
             self.image_size,
             self.keyframes,
             dict(self.meta),
+            self.known_frames,
+            self.known_positions,
         )
 
 
@@ -154,6 +171,12 @@ def dict_from_tracks(tracks: Tracks) -> dict:
         d["keyframes"] = [int(k) for k in tracks.keyframes]
     if tracks.meta:
         d["meta"] = tracks.meta
+    if tracks.known_frames:
+        d["known_3d"] = {
+            "joints": list(CANONICAL_JOINTS),
+            "frames": [int(t) for t in tracks.known_frames],
+            "points": np.asarray(tracks.known_positions, dtype=float).tolist(),
+        }
     return d
 
 
@@ -177,7 +200,7 @@ def _json_text(d: dict, path: Path) -> str:
             raise InputError(f"{path}: expected JSON-serialisable {what}, got {e}") from None
 
     lines = ["{"]
-    for key in ("format", "fps", "image_size", "joints", "keyframes", "meta"):
+    for key in ("format", "fps", "image_size", "joints", "keyframes", "meta", "known_3d"):
         if key in d:
             lines.append(f"  {json.dumps(key)}: {dumps(d[key], key)},")
     frames = ",\n".join(f"    {dumps(frame, 'frames')}" for frame in d["frames"])
@@ -216,7 +239,72 @@ def _tracks_from_dict(d: object) -> Tracks:
     meta = d.get("meta", {})
     if not isinstance(meta, dict):
         raise InputError(f"expected 'meta' as a JSON object, got {type(meta).__name__}")
-    return Tracks(points, tuple(names), d["fps"], d["image_size"], tuple(keyframes), meta)
+    frames, known = _known_from_dict(d.get("known_3d"))
+    return Tracks(
+        points, tuple(names), d["fps"], d["image_size"], tuple(keyframes), meta, frames, known
+    )
+
+
+def _known_from_dict(k: object) -> tuple[tuple[int, ...], np.ndarray | None]:
+    """(frames, positions in CANONICAL_JOINTS order) of a JSON ``known_3d`` entry."""
+    if k is None:
+        return (), None
+    if not isinstance(k, dict) or set(k) != {"joints", "frames", "points"}:
+        got = sorted(k) if isinstance(k, dict) else type(k).__name__
+        raise InputError(
+            f"expected 'known_3d' as an object with 'joints', 'frames' and 'points', got {got}"
+        )
+    names, frames, points = k["joints"], k["frames"], k["points"]
+    if not isinstance(names, list) or sorted(map(str, names)) != sorted(CANONICAL_JOINTS):
+        missing = sorted(set(CANONICAL_JOINTS) - set(names if isinstance(names, list) else []))
+        raise InputError(
+            f"expected 'known_3d' joints to be all {len(CANONICAL_JOINTS)} canonical joints, "
+            f"got {names!r} (missing {missing})"
+        )
+    if not isinstance(frames, list) or not isinstance(points, list):
+        raise InputError("expected 'known_3d' frames and points as lists")
+    try:
+        p = np.array(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(
+            "expected 'known_3d' points as numbers of shape (n_known, 19, 3), got a ragged or "
+            "non-numeric list"
+        ) from None
+    if p.ndim != 3 or p.shape[1:] != (len(names), 3):
+        raise InputError(
+            f"expected 'known_3d' points of shape ({len(frames)}, {len(names)}, 3), got {p.shape}"
+        )
+    order = [names.index(n) for n in CANONICAL_JOINTS]
+    return tuple(frames), p[:, order]
+
+
+def _check_known(frames: object, positions: object, n_frames: int):
+    """Validated (sorted frames, (n_known, 19, 3) positions or None)."""
+    frames = tuple(frames)
+    if not frames:
+        if positions is not None and np.size(positions):
+            raise InputError("expected known_frames for the known 3D positions, got none")
+        return (), None
+    bad = [f for f in frames if isinstance(f, bool) or not isinstance(f, int | np.integer)]
+    if bad:
+        raise InputError(f"expected integer known frames, got {bad}")
+    out = [int(f) for f in frames if not 0 <= f < n_frames]
+    if out:
+        raise InputError(f"expected known frames in 0..{n_frames - 1}, got {out}")
+    if len(set(frames)) != len(frames):
+        raise InputError(f"expected distinct known frames, got {list(frames)}")
+    p = np.array(positions, dtype=np.float64) if positions is not None else np.zeros((0,))
+    n = len(CANONICAL_JOINTS)
+    if p.shape != (len(frames), n, 3):
+        raise InputError(
+            f"expected known positions of shape ({len(frames)}, {n}, 3), got {p.shape}"
+        )
+    if not np.isfinite(p).all():
+        raise InputError("expected finite known 3D positions, got NaN/inf")
+    order = np.argsort(frames, kind="stable")
+    p = p[order]
+    p.flags.writeable = False
+    return tuple(int(frames[i]) for i in order), p
 
 
 def _points_from_frames(frames: object, n_joints: int) -> np.ndarray:

@@ -1,0 +1,137 @@
+"""Known poses: frames of a video whose whole 3D pose the user gives (``Tracks.known_frames``).
+
+The seed's video solver needs no calibration. When a few frames are known in 3D (a calibration
+pose, a frame posed by hand, another capture), they are used three ways:
+
+- **Camera.** Each known frame's 3D joints and its 2D tracks fix a scaled orthographic camera
+  (``camera.fit_orthographic_view``): the view in the user's world, the scale and the root's image
+  position. The solver's camera azimuth is relative to the body (knowledge-base poses have their
+  heading removed), so a known frame gives it as the world azimuth minus the body's heading. The
+  voted camera is corrected to agree at the known frames; between and beyond them the correction
+  is interpolated linearly and held at the ends. The camera is static: its elevation becomes the
+  known frames' mean.
+- **Pose.** A known frame's result is the known pose itself (its joint angles on the knowledge
+  base's skeleton), and the next frames' smoothness terms start from it.
+- **World frame.** The whole result is turned about the vertical and shifted so that the known
+  frames' roots land where the user has them: the result is in the user's world. The shift is
+  interpolated between known frames like the camera's correction; it also restores the root's
+  motion along the view direction, which an orthographic camera does not see.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import quaternion as quat
+from .camera import VideoCamera, fit_orthographic_view
+from .canonical import CANONICAL_JOINTS, canonical_clip_from_positions
+from .errors import InputError
+from .knowledge_base import KnowledgeBase, normalise_rotations
+from .projection import camera_axes
+from .tracks import Tracks
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True, eq=False)
+class KnownPoses:
+    """Known frames, shapes (n,) unless stated.
+
+    frames: video frames; rotations: (n, 19, 4) local rotations, heading removed (like
+    knowledge-base poses); azimuth: the solver's camera azimuth (relative to the body), degrees;
+    elevation, scale (pixels per metre), root_px (n, 2): the fitted camera; world_azimuth: the
+    camera's azimuth in the user's world (one static camera: the circular mean), degrees;
+    roots: (n, 3) the known root positions in the user's world, metres.
+    """
+
+    frames: np.ndarray
+    rotations: np.ndarray
+    azimuth: np.ndarray
+    elevation: np.ndarray
+    scale: np.ndarray
+    root_px: np.ndarray
+    world_azimuth: float
+    roots: np.ndarray
+
+
+def known_poses_from_tracks(kb: KnowledgeBase, tracks: Tracks) -> KnownPoses | None:
+    """The known frames of ``tracks`` prepared for the solver; None when there are none.
+
+    Raises InputError when a known frame has fewer than 3 tracked joints (not on one line) to
+    fit its camera with.
+    """
+    if not tracks.known_frames:
+        return None
+    if tuple(kb.joint_names) != CANONICAL_JOINTS:
+        raise InputError(
+            f"expected a knowledge base on the canonical joints, got {list(kb.joint_names)}"
+        )
+    frames = np.asarray(tracks.known_frames)
+    world = np.asarray(tracks.known_positions, dtype=np.float64)
+    clip = canonical_clip_from_positions(world, tracks.fps)
+    local = clip.local_rotations()
+    heading = np.degrees(quat.yaw_about_z(local[:, 0]))
+    pts = tracks.image_up()
+    cols = kb.joint_indices(tracks.joint_names)
+    n = len(frames)
+    az_w, el, scale, root_px = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((n, 2))
+    for i, t in enumerate(frames):
+        seen = np.isfinite(pts[t]).all(axis=-1)
+        try:
+            az_w[i], el[i], scale[i], origin = fit_orthographic_view(
+                world[i, cols[seen]], pts[t, seen]
+            )
+        except InputError as e:
+            raise InputError(f"known frame {int(t)}: {e}") from None
+        root_px[i] = origin + scale[i] * camera_axes(az_w[i], el[i]) @ world[i, 0]
+    mean_w = np.degrees(
+        np.arctan2(np.sin(np.radians(az_w)).mean(), np.cos(np.radians(az_w)).mean())
+    )
+    return KnownPoses(
+        frames=frames,
+        rotations=normalise_rotations(local),
+        azimuth=(az_w - heading) % 360.0,
+        elevation=el,
+        scale=scale,
+        root_px=root_px,
+        world_azimuth=float(mean_w % 360.0),
+        roots=world[:, 0].copy(),
+    )
+
+
+def _interpolated(frames: np.ndarray, values: np.ndarray, n_frames: int) -> np.ndarray:
+    """Per-frame (n_frames, ...) linear interpolation of values (n, ...) given at frames (n,),
+    held constant before the first and after the last."""
+    t = np.arange(n_frames)
+    flat = values.reshape(len(frames), -1)
+    out = np.stack([np.interp(t, frames, flat[:, i]) for i in range(flat.shape[1])], axis=1)
+    return out.reshape((n_frames,) + values.shape[1:])
+
+
+def anchored_camera(cam: VideoCamera, known: KnownPoses) -> VideoCamera:
+    """The voted camera corrected to agree with the known frames exactly."""
+    m = len(cam.azimuth)
+    f = known.frames
+    d_az = (known.azimuth - cam.azimuth[f] + 180.0) % 360.0 - 180.0
+    azimuth = (cam.azimuth + _interpolated(f, d_az, m)) % 360.0
+    log_ratio = np.log(known.scale / np.maximum(cam.scale[f], 1e-9))
+    scale = cam.scale * np.exp(_interpolated(f, log_ratio, m))
+    root_px = cam.root_px + _interpolated(f, known.root_px - cam.root_px[f], m)
+    elevation = np.full(m, float(np.mean(known.elevation)))
+    return VideoCamera(azimuth, elevation, scale, root_px)
+
+
+def to_user_world(
+    positions: np.ndarray, rotations: np.ndarray, root: np.ndarray, known: KnownPoses
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World positions (M, J, 3), world rotations (M, J, 4) and root path (M, 3) of a result
+    (camera at azimuth 0) turned and shifted into the known frames' world."""
+    turn = quat.from_axis_angle(_Z, np.radians(known.world_azimuth))
+    pos = quat.rotate(turn, positions)
+    rot = np.array(rotations)
+    rot[:, 0] = quat.canonical_hemisphere(quat.multiply(turn, rot[:, 0]), axis=0)
+    path = quat.rotate(turn, root)
+    # Per known frame, the shift that puts its root where the user has it, interpolated in
+    # between: under an orthographic camera the root's motion along the view is not seen at all.
+    shift = _interpolated(known.frames, known.roots - path[known.frames], len(path))
+    return pos + shift[:, None, :], rot, path + shift

@@ -1,0 +1,125 @@
+"""Known 3D frames (core/known_poses.py, Tracks.known_frames): the camera fit, the anchored
+camera, the known pose honoured, and the result put in the user's world."""
+
+import numpy as np
+import pytest
+
+from core import quaternion as quat
+from core.camera import fit_orthographic_view
+from core.errors import InputError
+from core.metrics import mean_joint_error_cm
+from core.projection import camera_axes
+from core.solve import load_solver_config, solve_motion
+from core.tracks import Tracks, dict_from_tracks, tracks_from_dict
+
+PFV = load_solver_config("pfv").with_k(512)
+KNOWN = (0, 25)
+
+
+def with_known(tracks: Tracks, positions: np.ndarray, frames=KNOWN) -> Tracks:
+    return Tracks(
+        tracks.points,
+        tracks.joint_names,
+        tracks.fps,
+        tracks.image_size,
+        tracks.keyframes,
+        dict(tracks.meta),
+        tuple(frames),
+        positions[list(frames)],
+    )
+
+
+@pytest.mark.parametrize("az, el", [(35.0, 20.0), (200.0, 80.0), (359.0, 0.0), (90.0, -30.0)])
+def test_the_camera_fit_recovers_a_synthetic_view(az, el):
+    rng = np.random.default_rng(0)
+    x3 = rng.normal(size=(5, 3))
+    x2 = 310.0 * x3 @ camera_axes(az, el).T + [640.0, 360.0] + rng.normal(0, 1.0, (5, 2))
+    f_az, f_el, scale, offset = fit_orthographic_view(x3, x2)
+    assert abs((f_az - az + 180) % 360 - 180) < 0.5 and abs(f_el - el) < 0.5
+    assert scale == pytest.approx(310.0, rel=0.01)
+    np.testing.assert_allclose(offset, [640.0, 360.0], atol=2.0)
+
+
+def test_the_camera_fit_refuses_too_few_or_collinear_points():
+    line = np.outer(np.arange(4.0), [1.0, 2.0, 0.5])
+    with pytest.raises(
+        InputError,
+        match="at least 3 tracked points not on one line for the camera fit, got 4 on a line",
+    ):
+        fit_orthographic_view(line, line[:, :2])
+    with pytest.raises(
+        InputError, match="at least 3 tracked points not on one line for the camera fit, got 2$"
+    ):
+        fit_orthographic_view(line[:2], line[:2, :2])
+    with pytest.raises(InputError, match=r"expected points_3d \(n, 3\) and points_up \(n, 2\)"):
+        fit_orthographic_view(line, line)
+
+
+def test_known_3d_round_trips_through_the_track_file(held_out):
+    tracks = with_known(held_out.tracks(35.0, 20.0), held_out.positions)
+    d = dict_from_tracks(tracks)
+    assert d["known_3d"]["frames"] == list(KNOWN)
+    back = tracks_from_dict(d)
+    assert back.known_frames == KNOWN
+    np.testing.assert_array_equal(back.known_positions, tracks.known_positions)
+    # joints in another order are put in canonical order
+    names = d["known_3d"]["joints"]
+    d["known_3d"] = {
+        "joints": names[::-1],
+        "frames": [25, 0],
+        "points": [p[::-1] for p in d["known_3d"]["points"][::-1]],
+    }
+    np.testing.assert_array_equal(tracks_from_dict(d).known_positions, tracks.known_positions)
+
+
+def test_bad_known_3d_is_refused(held_out):
+    tracks = held_out.tracks(35.0, 20.0)
+    d = dict_from_tracks(with_known(tracks, held_out.positions))
+    bad = [
+        ({"frames": [0], "points": []}, "with 'joints', 'frames' and 'points'"),
+        ({**d["known_3d"], "joints": d["known_3d"]["joints"][:5]}, "all 19 canonical joints"),
+        ({**d["known_3d"], "points": [[[0.0, 0.0]] * 19] * 2}, r"shape \(2, 19, 3\)"),
+        ({**d["known_3d"], "frames": [0, 999]}, r"known frames in 0\.\.39, got \[999\]"),
+        ({**d["known_3d"], "frames": [3, 3]}, "distinct known frames"),
+        ({**d["known_3d"], "points": [[[float("nan")] * 3] * 19] * 2}, "finite known 3D"),
+    ]
+    for entry, message in bad:
+        with pytest.raises(InputError, match=message):
+            tracks_from_dict({**d, "known_3d": entry})
+
+
+def test_known_frames_fix_the_camera_and_the_pose_and_the_world(solver_kb, held_out):
+    """The synthetic world has its camera at azimuth 35, elevation 20: the known frames must
+    bring the result into that world, with the known poses at the known frames."""
+    plain_tracks = held_out.tracks(35.0, 20.0)
+    plain = solve_motion(solver_kb, plain_tracks, PFV)
+    tracks = with_known(plain_tracks, held_out.positions)
+    result = solve_motion(solver_kb, tracks, PFV)
+    frames = list(KNOWN)
+    # measured (azimuth 35 / elevation 20, known frames 0 and 25): the known poses exactly
+    # (0.00 cm); their joints 1.04 cm from the user's (the knowledge base's bone lengths); the
+    # whole motion 10.0 cm from the truth in the user's world (3.0 with four known frames, 52.5
+    # with one: the walk's motion along the view is not seen by an orthographic camera); the
+    # error 2.64 -> 2.38 cm; 5-24% lower on three views and one, two or four known frames.
+    assert mean_joint_error_cm(result.normalised[frames], held_out.truth[frames]) < 0.05
+    world_err = np.linalg.norm(result.positions[frames] - held_out.positions[frames], axis=-1)
+    assert world_err.mean() < 0.02  # metres
+    assert np.linalg.norm(result.positions - held_out.positions, axis=-1).mean() < 0.15
+    heading = quat.yaw_about_z(result.rotations[:, 0])
+    assert np.isfinite(heading).all()
+    assert np.allclose(result.camera[:, 1], 20.0, atol=0.5)  # the fitted elevation
+    e_plain = mean_joint_error_cm(plain.normalised, held_out.truth)
+    e_known = mean_joint_error_cm(result.normalised, held_out.truth)
+    assert e_known < 0.95 * e_plain
+    assert np.nanmean(result.residual_px[frames]) < 5.0  # measured 2.56 px
+
+
+def test_a_known_frame_without_three_tracked_points_is_refused(solver_kb, held_out):
+    tracks = held_out.tracks(35.0, 20.0)
+    points = tracks.points.copy()
+    points[0, 1:] = np.nan
+    gappy = Tracks(points, tracks.joint_names, tracks.fps, tracks.image_size)
+    with pytest.raises(
+        InputError, match="known frame 0: expected at least 3 tracked points not on one line"
+    ):
+        solve_motion(solver_kb, with_known(gappy, held_out.positions), PFV)
