@@ -407,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     vv.add_argument("--clips", nargs="+", required=True, help="held-out MoCap files")
     vv.add_argument("--views", default="seed", help="'seed' or 'az0:180:5,el0:90:10'")
     vv.add_argument("--noise", type=float, nargs="+", default=[0.0], help="pixel noise std")
-    vv.add_argument("--config", default="ch5")
+    vv.add_argument("--config", default="pfv", help="solver preset or TOML file (pfv)")
     vv.add_argument("--k", type=int, default=None)
     vv.add_argument("--seed", type=int, default=0)
     vv.add_argument("--json", required=True)

@@ -100,7 +100,7 @@ def test_known_frames_fix_the_camera_and_the_pose_and_the_world(solver_kb, held_
     # (0.00 cm); their joints 1.04 cm from the user's (the knowledge base's bone lengths); the
     # whole motion 10.0 cm from the truth in the user's world (3.0 with four known frames, 52.5
     # with one: the walk's motion along the view is not seen by an orthographic camera); the
-    # error 2.64 -> 2.38 cm; 5-24% lower on three views and one, two or four known frames.
+    # error 2.64 -> 2.38 cm; 4-24% lower on three views and one, two or four known frames.
     assert mean_joint_error_cm(result.normalised[frames], held_out.truth[frames]) < 0.05
     world_err = np.linalg.norm(result.positions[frames] - held_out.positions[frames], axis=-1)
     assert world_err.mean() < 0.02  # metres
