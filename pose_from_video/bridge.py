@@ -7,6 +7,8 @@ Sections: markers and tracks (Movie Clip <-> core Tracks); armatures and actions
 SolveResult -> a new armature with a new layered action, and back).
 """
 
+import json
+
 import bpy  # noqa: F401
 import numpy as np
 
@@ -21,12 +23,14 @@ from .paths import core, core_module  # noqa: F401
 # Missing points are disabled ("muted") markers, or frames without a marker.
 # Custom properties (all frames 0-based from the clip's first frame):
 #   clip["pose_from_video_keyframes"]        key frames a person verified (ints)
+#   clip["pose_from_video_known_3d"]         known 3D poses: JSON {"frames", "points"} (19 joints)
 #   obj["pose_from_video_clip"]              the Movie Clip a result armature was solved from
 #   obj["pose_from_video_projected_px"]      (F*J*2,) projected joints, pixels y down, NaN missing
 #   obj["pose_from_video_projected_joints"]  (J,) joint names of those columns
 #   obj["pose_from_video_residual_px"]       (F,) per-frame reconstruction residual in pixels
 
 KEYFRAMES_PROP = "pose_from_video_keyframes"
+KNOWN_3D_PROP = "pose_from_video_known_3d"
 CLIP_PROP = "pose_from_video_clip"
 PROJECTION_PROP = "pose_from_video_projected_px"
 PROJECTION_JOINTS_PROP = "pose_from_video_projected_joints"
@@ -71,8 +75,8 @@ def tracks_from_clip(
     Returns
     -------
     Tracks with points (clip.frame_duration, n_joints, 2) pixels y down, NaN where a marker is
-    disabled or absent; keyframes from ``clip["pose_from_video_keyframes"]``;
-    meta {"clip": clip.name}.
+    disabled or absent; keyframes from ``clip["pose_from_video_keyframes"]``; known 3D poses
+    from ``clip["pose_from_video_known_3d"]`` (those inside the clip); meta {"clip": clip.name}.
     """
     width, height = _clip_size(clip)
     found = joint_tracks(clip, joint_names)
@@ -99,10 +103,52 @@ def tracks_from_clip(
     if fps is None:
         fps = clip.fps if clip.fps > 0 else fps_from_scene(bpy.context.scene)
     keys = [k for k in keyframes_of_clip(clip) if k < n_frames]
+    known_frames, known_points = known_3d_of_clip(clip, n_frames)
     tracks_mod = core_module("tracks")
     return tracks_mod.Tracks(
-        points, tuple(found), float(fps), (width, height), tuple(keys), {"clip": clip.name}
+        points,
+        tuple(found),
+        float(fps),
+        (width, height),
+        tuple(keys),
+        {"clip": clip.name},
+        known_frames,
+        known_points,
     )
+
+
+def known_3d_of_clip(clip: bpy.types.MovieClip, n_frames: int):
+    """The clip's known 3D poses inside its first ``n_frames`` frames: (frames, (n, 19, 3)
+    metres) or ((), None). A property that is not valid JSON of that shape is an input error."""
+    text = clip.get(KNOWN_3D_PROP)
+    if not text:
+        return (), None
+    try:
+        d = json.loads(text)
+        frames = [int(f) for f in d["frames"]]
+        points = np.asarray(d["points"], dtype=np.float64)
+    except (TypeError, ValueError, KeyError) as e:
+        raise _input_error(
+            f"expected clip {clip.name!r} property {KNOWN_3D_PROP!r} as JSON with 'frames' and "
+            f"'points', got {e}"
+        ) from None
+    keep = [i for i, f in enumerate(frames) if 0 <= f < n_frames]
+    if not keep:
+        return (), None
+    return tuple(frames[i] for i in keep), points[keep]
+
+
+def set_known_3d(clip: bpy.types.MovieClip, tracks) -> None:
+    """Store ``tracks``' known 3D poses on the clip (or remove them when it has none)."""
+    if tracks.known_frames:
+        clip[KNOWN_3D_PROP] = json.dumps(
+            {
+                "frames": [int(f) for f in tracks.known_frames],
+                "points": np.asarray(tracks.known_positions).tolist(),
+            }
+        )
+    elif KNOWN_3D_PROP in clip:
+        del clip[KNOWN_3D_PROP]
 
 
 def clip_from_tracks(
@@ -114,7 +160,8 @@ def clip_from_tracks(
     track gets the default marker sizes of ``marker_sizes``. Frames whose point is NaN get a
     disabled marker. Positions are normalised by ``tracks.image_size``, so tracks fit a clip of
     another resolution with the same aspect. With ``replace_keyframes`` the clip's key frames
-    become ``tracks.keyframes``. Frame t of the tracks lands on clip frame t + 1.
+    become ``tracks.keyframes`` and its known 3D poses ``tracks``' (removed when there are
+    none). Frame t of the tracks lands on clip frame t + 1.
 
     Returns the tracks written, in ``tracks.joint_names`` order.
     """
@@ -151,6 +198,7 @@ def clip_from_tracks(
         written.append(track)
     if replace_keyframes:
         set_keyframes(clip, tracks.keyframes)
+        set_known_3d(clip, tracks)
     return written
 
 

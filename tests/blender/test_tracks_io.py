@@ -207,3 +207,32 @@ def test_malformed_openpose_is_reported_and_leaves_the_clip_alone(clip, tmp_path
     with pytest.raises(RuntimeError, match=r"expected OpenPose \*_keypoints.json files"):
         bpy.ops.pose_from_video.import_openpose(directory=str(tmp_path))
     assert _snapshot(clip) == before
+
+
+def test_known_3d_poses_travel_with_the_clip(clip, tmp_path):
+    import bpy
+
+    from core.tracks import Tracks, read_tracks, write_tracks
+    from pose_from_video import bridge
+
+    base = _tracks()
+    known = np.random.default_rng(1).normal(size=(2, 19, 3))
+    source = Tracks(base.points, F5, 30.0, SIZE, (0, 6), {}, (5, 1), known)
+    write_tracks(tmp_path / "in.json", source)
+    assert bpy.ops.pose_from_video.import_tracks(filepath=str(tmp_path / "in.json")) == {"FINISHED"}
+    assert bridge.KNOWN_3D_PROP in clip
+    bpy.context.scene.render.fps = 30
+    out = tmp_path / "out.json"
+    assert bpy.ops.pose_from_video.export_tracks(filepath=str(out)) == {"FINISHED"}
+    back = read_tracks(out)
+    assert back.known_frames == (1, 5)
+    np.testing.assert_array_equal(back.known_positions, known[::-1])
+    # tracks without known poses take them away; a broken property is reported, not ignored
+    write_tracks(tmp_path / "plain.json", base)
+    bpy.ops.pose_from_video.import_tracks(filepath=str(tmp_path / "plain.json"))
+    assert bridge.KNOWN_3D_PROP not in clip
+    assert bridge.tracks_from_clip(clip, fps=30.0).known_frames == ()
+    clip[bridge.KNOWN_3D_PROP] = "{broken"
+    with pytest.raises(ValueError, match="pose_from_video_known_3d' as JSON with 'frames'"):
+        bridge.tracks_from_clip(clip, fps=30.0)
+    del clip[bridge.KNOWN_3D_PROP]
