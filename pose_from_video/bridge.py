@@ -151,6 +151,45 @@ def set_known_3d(clip: bpy.types.MovieClip, tracks) -> None:
         del clip[KNOWN_3D_PROP]
 
 
+def known_pose_frames(clip: bpy.types.MovieClip) -> tuple[int, ...]:
+    """0-based frames of the clip that have a known 3D pose; () also when the clip's property is
+    unreadable (for drawing: solving and editing report that)."""
+    try:
+        return known_3d_of_clip(clip, int(clip.frame_duration))[0]
+    except core_module("errors").InputError:
+        return ()
+
+
+def set_known_pose(clip: bpy.types.MovieClip, frame: int, positions: np.ndarray) -> None:
+    """Make ``positions`` (19, 3; metres, Z up, world) the known pose of 0-based ``frame``
+    (replacing one already there)."""
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.shape != (19, 3) or not np.isfinite(positions).all():
+        raise _input_error(f"expected 19 finite joint positions (19, 3), got {positions.shape}")
+    frames, points = known_3d_of_clip(clip, int(clip.frame_duration))
+    keep = [i for i, f in enumerate(frames) if f != frame]
+    new_frames = [frames[i] for i in keep] + [int(frame)]
+    new_points = [points[i] for i in keep] + [positions]
+    clip[KNOWN_3D_PROP] = json.dumps(
+        {"frames": new_frames, "points": np.asarray(new_points).tolist()}
+    )
+
+
+def remove_known_pose(clip: bpy.types.MovieClip, frame: int) -> bool:
+    """Forget the known pose of 0-based ``frame``; True if there was one."""
+    frames, points = known_3d_of_clip(clip, int(clip.frame_duration))
+    if frame not in frames:
+        return False
+    keep = [i for i, f in enumerate(frames) if f != frame]
+    if keep:
+        clip[KNOWN_3D_PROP] = json.dumps(
+            {"frames": [frames[i] for i in keep], "points": points[keep].tolist()}
+        )
+    else:
+        del clip[KNOWN_3D_PROP]
+    return True
+
+
 def clip_from_tracks(
     clip: bpy.types.MovieClip, tracks, replace_keyframes: bool = True
 ) -> list[bpy.types.MovieTrackingTrack]:

@@ -594,3 +594,22 @@ def evaluated_heads_tails(
     finally:
         scene.frame_set(before[0], subframe=before[1])
     return heads, tails
+
+
+def canonical_joints_at(
+    obj: bpy.types.Object, frame: int, preset: str = "auto"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The armature's 19 canonical joints (world space, metres, Z up) as posed on scene
+    ``frame``, and which of them sit on mapped bones (the rest are filled in as for retargeting,
+    ``core.retarget.joint_positions_of_rig``)."""
+    check_target(obj)
+    rig = target_rig_from_armature(obj, world=True)
+    joints = core_module("canonical").CANONICAL_JOINTS
+    if preset == "auto" and set(joints) <= set(rig.names):  # a result armature: its own joints
+        bone_map = core_module("rig_map").BoneMap({j: j for j in joints}, "pelvis", "", "canonical")
+    else:
+        bone_map = bone_map_for(obj, preset)
+    heads, tails = evaluated_heads_tails(obj, [frame])
+    rotation, translation, scale = world_frame(obj)
+    heads, tails = (translation + scale * p[0] @ rotation.T for p in (heads, tails))
+    return core_module("retarget").joint_positions_of_rig(rig, bone_map, heads, tails)

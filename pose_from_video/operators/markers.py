@@ -259,6 +259,49 @@ class POSE_FROM_VIDEO_OT_mark_keyframe(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class POSE_FROM_VIDEO_OT_mark_known_pose(bpy.types.Operator):
+    """Use the active armature's pose on this frame as a known 3D pose of the person (the solver
+    takes the camera and this frame's pose from it), or forget the known pose of this frame"""
+
+    bl_idname = "pose_from_video.mark_known_pose"
+    bl_label = "Toggle Known Pose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        clip = _poll_clip(cls, context)
+        if clip is None:
+            return False
+        obj = context.active_object
+        if obj is None or obj.type != "ARMATURE":
+            cls.poll_message_set("Make the armature posed like the person the active object")
+            return False
+        return True
+
+    def execute(self, context):
+        from .. import retarget_bridge
+
+        clip = clip_from_context(context)
+        scene = context.scene
+        frame = bridge.clip_frame_index(clip, scene.frame_current)
+        if not 0 <= frame < clip.frame_duration:
+            self.report({"ERROR"}, f"Frame {scene.frame_current} is outside the clip")
+            return {"CANCELLED"}
+        obj = context.active_object
+        try:
+            if bridge.remove_known_pose(clip, frame):
+                self.report({"INFO"}, f"Frame {scene.frame_current} has no known pose any more")
+                return {"FINISHED"}
+            joints, measured = retarget_bridge.canonical_joints_at(obj, scene.frame_current)
+            bridge.set_known_pose(clip, frame, joints)
+        except _input_error() as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        note = "" if measured.all() else f" ({int((~measured).sum())} joints filled in)"
+        self.report({"INFO"}, f"Frame {scene.frame_current}: known pose from '{obj.name}'{note}")
+        return {"FINISHED"}
+
+
 class POSE_FROM_VIDEO_OT_next_residual_frame(bpy.types.Operator):
     """Jump to the next frame whose reconstruction residual is above the threshold"""
 
@@ -298,6 +341,7 @@ class POSE_FROM_VIDEO_OT_next_residual_frame(bpy.types.Operator):
 CLASSES = (
     POSE_FROM_VIDEO_OT_add_markers,
     POSE_FROM_VIDEO_OT_track,
+    POSE_FROM_VIDEO_OT_mark_known_pose,
     POSE_FROM_VIDEO_OT_mark_keyframe,
     POSE_FROM_VIDEO_OT_next_residual_frame,
 )

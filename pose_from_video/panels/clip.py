@@ -52,6 +52,13 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         row.operator(
             "pose_from_video.next_residual_frame", text="Next Large Residual", icon="NEXT_KEYFRAME"
         )
+        is_known = frame in bridge.known_pose_frames(clip)
+        layout.operator(
+            "pose_from_video.mark_known_pose",
+            text="Known Pose" if is_known else "Pose Known from Armature",
+            icon="ARMATURE_DATA",
+            depress=is_known,
+        )
 
         col = layout.column(align=True)
         row = col.row(align=True)

@@ -244,3 +244,72 @@ def test_clip_panel_is_registered_and_its_buttons_exist(registered):
     assert {"add_markers", "track", "mark_keyframe", "reconstruct", "build_kb"} <= names
     missing = [n for n in sorted(names) if not hasattr(bpy.types, f"POSE_FROM_VIDEO_OT_{n}")]
     assert not missing
+
+
+def test_a_known_pose_is_taken_from_the_active_armature_and_toggled_off(clip):
+    import bpy
+
+    from pose_from_video import bridge
+    from tests.blender.helpers_retarget import mixamo_rig, result_armature, walk_result
+
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    assert bpy.ops.pose_from_video.add_markers() == {"FINISHED"}
+    walk = walk_result(N_FRAMES)
+    obj = result_armature(walk)
+    bpy.context.view_layer.objects.active = obj
+    scene.frame_set(4)
+    assert bpy.ops.pose_from_video.mark_known_pose() == {"FINISHED"}
+    assert bridge.known_pose_frames(clip) == (3,)
+    tracks = bridge.tracks_from_clip(clip, fps=30.0)
+    assert tracks.known_frames == (3,)
+    # within a millimetre: the armature holds float32 and the clip's mean bone lengths
+    np.testing.assert_allclose(tracks.known_positions[0], walk.positions[3], atol=1e-3)
+    # a second frame from another rig (Mixamo names, other proportions)
+    rig = mixamo_rig(legs=1.1)
+    bpy.context.view_layer.objects.active = rig
+    scene.frame_set(7)
+    assert bpy.ops.pose_from_video.mark_known_pose() == {"FINISHED"}
+    frames, points = bridge.known_3d_of_clip(clip, N_FRAMES)
+    assert frames == (3, 6) and np.isfinite(points).all()
+    assert points[1, 0, 2] > 0.5  # the rig's pelvis stands above the ground
+    # the same frame again forgets it, and undo brings it back
+    name, rig_name, obj_name = clip.name, rig.name, obj.name
+    bpy.ops.ed.undo_push(message="before")
+    assert bpy.ops.pose_from_video.mark_known_pose("EXEC_DEFAULT", True) == {"FINISHED"}
+    assert bridge.known_pose_frames(clip) == (3,)
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    clip = bpy.data.movieclips[name]  # undo reloads the data blocks
+    assert bridge.known_pose_frames(clip) == (3, 6)
+    bpy.context.view_layer.objects.active = bpy.data.objects[rig_name]
+    bpy.context.scene.frame_set(7)
+    bpy.ops.pose_from_video.mark_known_pose()
+    bpy.context.scene.frame_set(4)
+    bpy.ops.pose_from_video.mark_known_pose()
+    assert bridge.known_pose_frames(clip) == ()
+    assert bridge.KNOWN_3D_PROP not in clip
+    for o in (obj_name, rig_name):
+        bpy.data.objects.remove(bpy.data.objects[o])
+
+
+def test_a_known_pose_needs_an_armature_that_maps_to_the_joints(clip):
+    import bpy
+
+    from pose_from_video import bridge
+
+    bpy.context.view_layer.objects.active = None
+    assert not bpy.ops.pose_from_video.mark_known_pose.poll()
+    data = bpy.data.armatures.new("Stick")
+    obj = bpy.data.objects.new("Stick", data)
+    bpy.context.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    for i, name in enumerate(("a", "b")):
+        bone = data.edit_bones.new(name)
+        bone.head, bone.tail = (0, 0, i), (0, 0, i + 1)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.scene.frame_set(2)
+    with pytest.raises(RuntimeError, match="expected"):
+        bpy.ops.pose_from_video.mark_known_pose()
+    assert bridge.known_pose_frames(clip) == ()
+    bpy.data.objects.remove(obj)

@@ -272,3 +272,33 @@ def test_the_users_edit_mode_is_restored(clip):
     assert len(snapshot()["objects"]) == len(before["objects"]) + 1
     assert bpy.context.view_layer.objects.active == mesh
     assert mesh.mode == "EDIT" and mesh.select_get()
+
+
+def test_known_poses_on_the_clip_put_the_result_in_their_world(clip, empty_scene):
+    from core.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
+    from core.mocap import load_clip
+    from pose_from_video import bridge
+    from tests.blender.helpers_result import HELD_OUT
+
+    truth = load_clip(HELD_OUT, fps=30.0).positions[:N_FRAMES]
+    known = [0, N_FRAMES - 1]
+    for t in known:
+        bridge.set_known_pose(clip, t, truth[t])
+    before = snapshot()
+    assert reconstruct() == {"FINISHED"}
+    obj = _result(before)
+    got = bridge.positions_from_armature(obj, np.array(known) + 1)
+    # the known poses, in the synthetic world (camera at azimuth 30): the roots where they are,
+    # every bone pointing the same way (the knowledge base's bone lengths are its own)
+    np.testing.assert_allclose(got[:, 0], truth[known, 0], atol=1e-3)
+    bones = [(CANONICAL_PARENTS[j], j) for j in range(1, 19)]
+    for pose, ref in zip(got, truth[known], strict=True):
+        for p, j in bones:
+            a, b = pose[j] - pose[p], ref[j] - ref[p]
+            cos = a @ b / (np.linalg.norm(a) * np.linalg.norm(b))
+            # measured: 2e-5 degrees, but 3.8 for the chest -> shoulder offsets, which the
+            # knowledge base's skeleton places at its own height on the chest
+            limit = 5.0 if CANONICAL_JOINTS[j].endswith("shoulder") else 1e-3
+            assert np.degrees(np.arccos(min(cos, 1.0))) < limit
+    bridge.remove_known_pose(clip, 0)
+    bridge.remove_known_pose(clip, N_FRAMES - 1)
