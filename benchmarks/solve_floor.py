@@ -38,7 +38,12 @@ sys.path.insert(0, str(ROOT))
 
 from core.canonical import CANONICAL_JOINTS  # noqa: E402
 from core.evaluation import check_held_out, normalised_truth, parse_views  # noqa: E402
-from core.floors import model_span_error_cm, nearest_poses, oracle_neighbours  # noqa: E402
+from core.floors import (  # noqa: E402
+    distance_weights,
+    model_span_error_cm,
+    nearest_poses,
+    oracle_neighbours,
+)
 from core.knowledge_base import load_knowledge_base, normalise_rotations  # noqa: E402
 from core.mocap import load_clip  # noqa: E402
 from core.solve import load_solver_config, solve_motion  # noqa: E402
@@ -116,8 +121,7 @@ def main() -> int:
         truth = normalised_truth(kb, clip)
         truths[name] = truth
         poses, dist = nearest_poses(kb, truth, args.k)
-        d_ref = np.maximum(dist[:, args.k // 8 - 1 : args.k // 8], 1e-6)
-        w = np.exp(-((dist / d_ref) ** 2))
+        w = distance_weights(dist)
         rot = normalise_rotations(clip.local_rotations())
         span = model_span_error_cm(kb, rot, poses, w, config.n_components)
         mean = model_span_error_cm(kb, rot, poses, w, 0)  # no eigenposes: the weighted mean

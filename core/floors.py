@@ -67,8 +67,8 @@ def oracle_neighbours(
     """Neighbours as :func:`core.solve.retrieve` gives them, chosen with the truth.
 
     Each frame gets the k poses nearest the true pose in 3D; each pose gets the camera of the
-    knowledge base's grid whose stored 2D feature is closest to the frame's tracks; weights fall
-    off as exp(-(d / d_ref)^2) with d_ref the 3D distance of the (k/8)-th pose. Frames with a
+    knowledge base's grid whose stored 2D feature is closest to the frame's tracks; weights are
+    :func:`distance_weights` of the 3D distances. Frames with a
     feature joint missing get ``valid`` False (the solver bridges them).
 
     Parameters
@@ -104,9 +104,15 @@ def oracle_neighbours(
         rows = (poses[t][:, None] * c + np.arange(c)[None]).ravel()
         fd = np.linalg.norm(np.asarray(feats[rows]) - query[t], axis=-1)
         cameras[t] = fd.reshape(k, c).argmin(axis=1)
-    d_ref = np.maximum(dist[:, max(k // 8, 1) - 1 : max(k // 8, 1)], 1e-6)
-    weights = np.exp(-((dist / d_ref) ** 2))
-    return poses, cameras, weights, valid
+    return poses, cameras, distance_weights(dist), valid
+
+
+def distance_weights(distances: np.ndarray) -> np.ndarray:
+    """Weights (M, K) of neighbours at 3D distances (M, K), nearest first: exp(-(d / d_ref)^2)
+    with d_ref the distance of the (K/8)-th neighbour, so the closest eighth dominates."""
+    k = distances.shape[1]
+    d_ref = np.maximum(distances[:, max(k // 8, 1) - 1 : max(k // 8, 1)], 1e-6)
+    return np.exp(-((distances / d_ref) ** 2))
 
 
 def model_span_error_cm(
