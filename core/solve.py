@@ -479,12 +479,18 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
     res_px = np.full(m, np.nan)
     last_valid = None
     offsets = np.asarray(kb.offsets)
+
+    def report(t: int) -> None:
+        if progress is not None and (t % 10 == 0 or t == m - 1):
+            progress((t + 1) / m, f"frame {t + 1}/{m}")
+
     for t in range(m):
         if t in known_at:
             q = known.rotations[known_at[t]]
             out_rot[t] = q
             out_pos[t] = forward_kinematics_positions(kb.parents, q[None], _root_free(offsets))[0]
             res_px[t] = _residual_px(cam, t, out_pos[t], fidx, pts[t])
+            report(t)
             continue
         if valid[t]:
             p, c, w = poses[t], cameras[t], weights[t]
@@ -559,8 +565,7 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
         cam.scale[t] *= np.exp(rho)
         out_rot[t], out_pos[t] = q[0], xyz[0]
         res_px[t] = _residual_px(cam, t, xyz[0], fidx, pts[t])  # with the refined heading
-        if progress is not None and (t % 10 == 0 or t == m - 1):
-            progress((t + 1) / m, f"frame {t + 1}/{m}")
+        report(t)
     return out_rot, out_pos, res_px
 
 

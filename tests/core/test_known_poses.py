@@ -123,3 +123,11 @@ def test_a_known_frame_without_three_tracked_points_is_refused(solver_kb, held_o
         InputError, match="known frame 0: expected at least 3 tracked points not on one line"
     ):
         solve_motion(solver_kb, with_known(gappy, held_out.positions), PFV)
+
+
+def test_progress_reaches_the_end_when_the_last_frame_is_known(solver_kb, held_out):
+    tracks = with_known(held_out.tracks(35.0, 20.0), held_out.positions, (0, 39))
+    calls = []
+    result = solve_motion(solver_kb, tracks, PFV, progress=lambda f, m: calls.append((f, m)))
+    assert calls[-1] == (1.0, "frame 40/40")
+    assert mean_joint_error_cm(result.normalised[[39]], held_out.truth[[39]]) < 0.05
