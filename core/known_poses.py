@@ -113,6 +113,7 @@ def anchored_camera(cam: VideoCamera, known: KnownPoses) -> VideoCamera:
     m = len(cam.azimuth)
     f = known.frames
     d_az = (known.azimuth - cam.azimuth[f] + 180.0) % 360.0 - 180.0
+    d_az = np.degrees(np.unwrap(np.radians(d_az)))  # between known frames: the short way round
     azimuth = (cam.azimuth + _interpolated(f, d_az, m)) % 360.0
     log_ratio = np.log(known.scale / np.maximum(cam.scale[f], 1e-9))
     scale = cam.scale * np.exp(_interpolated(f, log_ratio, m))

@@ -131,3 +131,26 @@ def test_progress_reaches_the_end_when_the_last_frame_is_known(solver_kb, held_o
     result = solve_motion(solver_kb, tracks, PFV, progress=lambda f, m: calls.append((f, m)))
     assert calls[-1] == (1.0, "frame 40/40")
     assert mean_joint_error_cm(result.normalised[[39]], held_out.truth[[39]]) < 0.05
+
+
+def test_the_anchored_camera_agrees_at_known_frames_and_interpolates_between():
+    from core.camera import VideoCamera
+    from core.known_poses import KnownPoses, anchored_camera
+
+    m = 21
+    voted = VideoCamera(np.full(m, 10.0), np.full(m, 30.0), np.full(m, 200.0), np.zeros((m, 2)))
+    known = KnownPoses(
+        frames=np.array([5, 15]),
+        rotations=np.zeros((2, 19, 4)),
+        azimuth=np.array([170.0, 210.0]),  # corrections +160 and -160: the short way is via 180
+        elevation=np.array([20.0, 22.0]),
+        scale=np.array([100.0, 400.0]),
+        root_px=np.array([[10.0, 0.0], [30.0, 0.0]]),
+        world_azimuth=0.0,
+        roots=np.zeros((2, 3)),
+    )
+    cam = anchored_camera(voted, known)
+    np.testing.assert_allclose(cam.azimuth[[0, 5, 10, 15, 20]], [170, 170, 190, 210, 210])
+    np.testing.assert_allclose(cam.scale[[0, 5, 10, 15, 20]], [100, 100, 200, 400, 400])
+    np.testing.assert_allclose(cam.root_px[[5, 10, 15], 0], [10, 20, 30])
+    np.testing.assert_allclose(cam.elevation, 21.0)  # one static camera
