@@ -212,6 +212,7 @@ def _evaluate_video(args: argparse.Namespace) -> int:
         noises=tuple(args.noise),
         seed=args.seed,
         progress=_progress_printer(args.progress),
+        tracked=args.tracked,
     )
     tmp = Path(str(args.json) + ".part")
     tmp.write_text(json.dumps(result, indent=1))
@@ -278,6 +279,7 @@ def _evaluate_image(args: argparse.Namespace) -> int:
         joints=tuple(args.joints) if args.joints else None,
         seed=args.seed,
         progress=_progress_printer(args.progress),
+        tracked=args.tracked,
     )
     tmp = Path(str(args.json) + ".part")
     tmp.write_text(json.dumps(result, indent=1))
@@ -409,6 +411,9 @@ def build_parser() -> argparse.ArgumentParser:
     vv.add_argument("--noise", type=float, nargs="+", default=[0.0], help="pixel noise std")
     vv.add_argument("--config", default="pfv", help="solver preset or TOML file (pfv)")
     vv.add_argument("--k", type=int, default=None)
+    vv.add_argument(
+        "--tracked", default="F5", help="feature set tracked in the synthetic clips (F5, seed)"
+    )
     vv.add_argument("--seed", type=int, default=0)
     vv.add_argument("--json", required=True)
     vv.add_argument("--heatmap", default=None, help="PNG of error over azimuth x elevation")

@@ -178,19 +178,25 @@ def evaluate_video(
     noises=(0.0,),
     seed: int = 0,
     progress=None,
+    tracked: str = "F5",
 ) -> dict:
     """The seed's video protocol (ch. 4.5 / 5.6): for each held-out clip, test view and noise
     level, synthesise the F5 tracks, solve, and report the mean joint error relative to the
-    root (cm, eq. 4.13) on normalised poses.
+    root (cm, eq. 4.13) on normalised poses. ``tracked`` names another feature set of
+    ``presets/features.toml`` to track instead (e.g. F14: what more markers give).
 
     Returns rows per (clip, view, noise) — error, reprojection residual, frames per second and
     the mean absolute error of the estimated view (azimuth relative to the figure's heading,
     elevation; degrees) — a summary per motion label and noise, and the mean error over clips
     per view (for the heat map).
     """
+    from .retrieval import load_feature_sets
     from .solve import solve_motion
-    from .synthetic import F5
 
+    sets = load_feature_sets()
+    if tracked not in sets:
+        raise InputError(f"expected a feature set of {sorted(sets)} to track, got {tracked!r}")
+    joints = sets[tracked]
     check_held_out(kb, clips)
     rng = np.random.default_rng(seed)
     rows = []
@@ -203,7 +209,7 @@ def evaluate_video(
                 tracks = synthesize_tracks(
                     clip.positions,
                     CANONICAL_JOINTS,
-                    joints=F5,
+                    joints=joints,
                     azimuth_deg=float(az),
                     elevation_deg=float(el),
                     noise_px=float(noise),
@@ -250,6 +256,7 @@ def evaluate_video(
     grid = view_grid(rows, noises, az_axis, el_axis)
     return {
         "config": getattr(config, "name", str(config)),
+        "tracked": tracked,
         "noises": list(noises),
         "azimuths": az_axis,
         "elevations": el_axis,

@@ -316,3 +316,15 @@ def test_cli_evaluate_video_writes_the_report_and_heat_map(tiny_kb_folder, tmp_p
     assert all(0.0 < r["error_cm"] < 40.0 for r in saved["rows"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.json", "heat.png"]
     assert cv2.imread(str(heat)).shape[2] == 3
+
+
+def test_evaluate_video_can_track_another_feature_set(tiny_kb, walk, video_result):
+    views = parse_views("az0,el15")
+    f14 = evaluate_video(tiny_kb, [walk], views, CH4, tracked="F14")
+    assert video_result["tracked"] == "F5" and f14["tracked"] == "F14"
+    # this knowledge base has F5 features only: retrieval uses F5, the 2D control all 14 points
+    # (measured 13.41 cm as with F5; on out/kb_eval, with F14 features, F14 is 21-26% better)
+    assert 0.0 < f14["rows"][0]["error_cm"] < 40.0
+    assert np.isfinite(f14["rows"][0]["residual_px"])
+    with pytest.raises(InputError, match="expected a feature set of .* to track, got 'F99'"):
+        evaluate_video(tiny_kb, [walk], views, CH4, tracked="F99")
