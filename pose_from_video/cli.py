@@ -182,7 +182,7 @@ def reconstruct(args: argparse.Namespace) -> int:
         request = reconstruct_ops.SolveRequest(
             tracks=tracks,
             config=inputs["config"],
-            kb_location=_kb_location(args, inputs),
+            kb_location=_kb_location(args, inputs, tracks.joint_names),
             clip_name=clip.name,
             frame_start=float(clip.frame_start),
             scene_fps=bridge.fps_from_scene(context.scene),
@@ -268,13 +268,14 @@ def _clip_tracks(context, inputs: dict):
     return clip, bridge.tracks_from_clip(clip, names, fps=fps)
 
 
-def _kb_location(args: argparse.Namespace, inputs: dict) -> tuple:
-    """(MoCap folders or None, knowledge-base folder, settings) for ``SolveRequest``."""
+def _kb_location(args: argparse.Namespace, inputs: dict, tracked=()) -> tuple:
+    """(MoCap folders or None, knowledge-base folder, settings) for ``SolveRequest`` of a clip
+    tracking the ``tracked`` joints."""
     from .operators import kb as kb_ops
 
     if inputs["kb"] is not None:
         return None, inputs["kb"], None
-    settings = kb_ops.kb_settings()
+    settings = kb_ops.kb_settings(tracked)
     cache = Path(args.kb_cache) if args.kb_cache else _default_kb_cache()
     return inputs["mocap"], kb_ops.kb_folder(cache, inputs["mocap"], settings), settings
 

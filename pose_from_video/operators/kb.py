@@ -11,7 +11,7 @@ folder: repeated reconstructs do not reload them.
 import hashlib
 import json
 import threading
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import bpy
@@ -25,13 +25,21 @@ _STATUS: dict[Path, dict] = {}
 _LOCK = threading.Lock()
 
 
-def kb_settings():
-    """The build settings of the add-on's knowledge bases (core defaults: 30 fps, F5)."""
-    return core_module("knowledge_base").KBSettings()
+def kb_settings(tracked=()):
+    """The build settings of the add-on's knowledge bases (core defaults: 30 fps, F5), with the
+    F14 feature set as well when the ``tracked`` joint names cover it: a clip with 14 or more
+    markers is then retrieved on all of them (21-26% lower error on the shared data,
+    README), at the cost of a larger knowledge base of its own."""
+    settings = core_module("knowledge_base").KBSettings()
+    f14 = core_module("retrieval").load_feature_sets()["F14"]
+    if set(f14) <= set(tracked):
+        settings = replace(settings, features=(*settings.features, "F14"))
+    return settings
 
 
-def kb_location(context: bpy.types.Context) -> tuple[list[Path], Path, object]:
-    """(MoCap folders, cache subfolder, settings) from the preferences; InputError if unset."""
+def kb_location(context: bpy.types.Context, tracked=()) -> tuple[list[Path], Path, object]:
+    """(MoCap folders, cache subfolder, settings) from the preferences for a clip tracking the
+    ``tracked`` joints (:func:`kb_settings`); InputError if unset."""
     input_error = core_module("errors").InputError
     prefs = preferences.get(context)
     if prefs is None:
@@ -45,7 +53,7 @@ def kb_location(context: bpy.types.Context) -> tuple[list[Path], Path, object]:
             "expected a MoCap library folder in the add-on's preferences, got none "
             "(Preferences > Add-ons > Pose from Video > MoCap Libraries)"
         )
-    settings = kb_settings()
+    settings = kb_settings(tracked)
     return dirs, kb_folder(preferences.kb_cache_dir(prefs), dirs, settings), settings
 
 

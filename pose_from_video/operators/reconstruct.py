@@ -100,7 +100,7 @@ def solve_request(
     return SolveRequest(
         tracks=tracks,
         config=config,
-        kb_location=kb.kb_location(context),
+        kb_location=kb.kb_location(context, tracks.joint_names),
         clip_name=clip.name,
         frame_start=float(clip.frame_start),
         scene_fps=bridge.fps_from_scene(context.scene),

@@ -111,3 +111,20 @@ def test_build_needs_a_library(addon):  # noqa: F811 (the fixture above)
         assert not bpy.ops.pose_from_video.reconstruct.poll()
     finally:
         addon.mocap_dirs = before
+
+
+def test_a_clip_with_fourteen_markers_gets_a_knowledge_base_with_f14(small_library):
+    import bpy
+
+    from core.retrieval import load_feature_sets
+    from pose_from_video.operators import kb
+
+    sets = load_feature_sets()
+    f5_dirs, f5_folder, f5 = kb.kb_location(bpy.context, sets["F5"])
+    dirs, folder, settings = kb.kb_location(bpy.context, sets["F14"])
+    assert f5.features == ("F5",) and settings.features == ("F5", "F14")
+    assert folder != f5_folder and folder.parent == f5_folder.parent and dirs == f5_dirs
+    assert kb.kb_location(bpy.context)[1] == f5_folder  # no markers named: F5
+    built = kb.knowledge_base(dirs, folder, settings)
+    assert set(built.features) == {"F5", "F14"}
+    assert built.features["F14"].shape == (built.n_poses * built.n_cameras, 28)
