@@ -279,7 +279,6 @@ def _evaluate_image(args: argparse.Namespace) -> int:
         joints=tuple(args.joints) if args.joints else None,
         seed=args.seed,
         progress=_progress_printer(args.progress),
-        tracked=args.tracked,
     )
     tmp = Path(str(args.json) + ".part")
     tmp.write_text(json.dumps(result, indent=1))
