@@ -302,3 +302,23 @@ def test_known_poses_on_the_clip_put_the_result_in_their_world(clip, empty_scene
             assert np.degrees(np.arccos(min(cos, 1.0))) < limit
     bridge.remove_known_pose(clip, 0)
     bridge.remove_known_pose(clip, N_FRAMES - 1)
+
+
+def test_fourteen_markers_are_solved_with_an_f14_knowledge_base(tmp_path, empty_scene):
+    import bpy
+
+    from core.retrieval import load_feature_sets
+    from pose_from_video import bridge
+    from pose_from_video.operators import kb
+
+    fast_settings(empty_scene)
+    f14 = load_feature_sets()["F14"]
+    clip = movie_clip(tmp_path / "frames", synthetic_tracks(joints=f14))
+    before = snapshot()
+    assert reconstruct() == {"FINISHED"}
+    obj = _result(before)
+    assert sorted(bridge.result_summary(obj)["joints"]) == sorted(f14)
+    _, folder, settings = kb.kb_location(bpy.context, f14)
+    assert settings.features == ("F5", "F14") and folder in kb._LOADED
+    assert set(kb._LOADED[folder].features) == {"F5", "F14"}
+    assert clip.name == bridge.result_summary(obj)["clip"]
