@@ -24,7 +24,7 @@ import numpy as np
 
 from . import quaternion as quat
 from .camera import VideoCamera, fit_orthographic_view
-from .canonical import CANONICAL_JOINTS, canonical_clip_from_positions
+from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, canonical_clip_from_positions
 from .errors import InputError
 from .knowledge_base import KnowledgeBase, normalise_rotations
 from .projection import camera_axes
@@ -68,6 +68,7 @@ def known_poses_from_tracks(kb: KnowledgeBase, tracks: Tracks) -> KnownPoses | N
         )
     frames = np.asarray(tracks.known_frames)
     world = np.asarray(tracks.known_positions, dtype=np.float64)
+    _check_bones(frames, world, np.asarray(kb.offsets))
     clip = canonical_clip_from_positions(world, tracks.fps)
     local = clip.local_rotations()
     heading = np.degrees(quat.yaw_about_z(local[:, 0]))
@@ -97,6 +98,30 @@ def known_poses_from_tracks(kb: KnowledgeBase, tracks: Tracks) -> KnownPoses | N
         world_azimuth=float(mean_w % 360.0),
         roots=world[:, 0].copy(),
     )
+
+
+def _check_bones(frames: np.ndarray, world: np.ndarray, offsets: np.ndarray) -> None:
+    """InputError naming the frame when a known pose is not a body in metres: 3x larger or
+    smaller than the knowledge base's skeleton (centimetres, inches), or with a bone under 1 cm
+    long (joints on top of each other give its joint frames no direction)."""
+    child = np.arange(1, len(CANONICAL_JOINTS))
+    lengths = np.linalg.norm(world[:, child] - world[:, CANONICAL_PARENTS[child]], axis=-1)
+    ratio = lengths.sum(axis=1) / np.linalg.norm(offsets[child], axis=-1).sum()
+    odd = np.flatnonzero((ratio > 3.0) | (ratio < 1.0 / 3.0))
+    if odd.size:
+        raise InputError(
+            f"known frame {int(frames[odd[0]])}: expected positions in metres (a body about the "
+            f"knowledge base's size), got one {ratio[odd[0]]:.2f}x its size"
+        )
+    bad = np.argwhere(lengths < 0.01)
+    if bad.size:
+        i, b = bad[0]
+        j = child[b]
+        raise InputError(
+            f"known frame {int(frames[i])}: expected joints {CANONICAL_JOINTS[j]!r} and "
+            f"{CANONICAL_JOINTS[CANONICAL_PARENTS[j]]!r} at least 1 cm apart, got "
+            f"{100 * lengths[i, b]:.2f} cm"
+        )
 
 
 def _interpolated(frames: np.ndarray, values: np.ndarray, n_frames: int) -> np.ndarray:

@@ -114,6 +114,22 @@ def test_known_frames_fix_the_camera_and_the_pose_and_the_world(solver_kb, held_
     assert np.nanmean(result.residual_px[frames]) < 5.0  # measured 2.56 px
 
 
+def test_a_known_pose_with_joints_on_top_of_each_other_is_refused(solver_kb, held_out):
+    flat = held_out.positions.copy()
+    flat[25, 12] = flat[25, 11]  # left knee on the left hip
+    with pytest.raises(
+        InputError, match="known frame 25: expected joints 'left_knee' and 'left_hip' at least"
+    ):
+        solve_motion(solver_kb, with_known(held_out.tracks(35.0, 20.0), flat), PFV)
+
+
+def test_known_poses_in_centimetres_are_refused(solver_kb, held_out):
+    with pytest.raises(InputError, match=r"known frame 0: expected positions in metres .* got one"):
+        solve_motion(
+            solver_kb, with_known(held_out.tracks(35.0, 20.0), 100.0 * held_out.positions), PFV
+        )
+
+
 def test_a_known_frame_without_three_tracked_points_is_refused(solver_kb, held_out):
     tracks = held_out.tracks(35.0, 20.0)
     points = tracks.points.copy()
