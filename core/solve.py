@@ -21,7 +21,7 @@ from . import quaternion as quat
 from .camera import VideoCamera, fit_scale_and_root, vote_views
 from .energies import EnergyWeights, FrameProblem
 from .errors import InputError
-from .knowledge_base import KnowledgeBase
+from .knowledge_base import KnowledgeBase, normalised_positions
 from .known_poses import KnownPoses, anchored_camera, known_poses_from_tracks, to_user_world
 from .local_model import align_hemisphere, fit_local_model
 from .olng import select_neighbours
@@ -488,7 +488,7 @@ def _solve_frames(kb, tracks, config, cam, poses, cameras, weights, valid, progr
         if t in known_at:
             q = known.rotations[known_at[t]]
             out_rot[t] = q
-            out_pos[t] = forward_kinematics_positions(kb.parents, q[None], _root_free(offsets))[0]
+            out_pos[t] = normalised_positions(q[None], offsets)[0]
             res_px[t] = _residual_px(cam, t, out_pos[t], fidx, pts[t])
             report(t)
             continue
@@ -578,13 +578,6 @@ def _residual_px(cam, t: int, xyz: np.ndarray, fidx: np.ndarray, points: np.ndar
     proj = xyz[fidx[present]] @ camera_axes(cam.azimuth[t], cam.elevation[t]).T
     err = cam.scale[t] * proj + cam.root_px[t] - points[present]
     return float(np.mean(np.linalg.norm(err, axis=-1)))
-
-
-def _root_free(offsets: np.ndarray) -> np.ndarray:
-    """(1, J, 3) joint translations of ``offsets`` with the root at the origin."""
-    tra = np.array(offsets, dtype=np.float64)[None]
-    tra[:, 0] = 0.0
-    return tra
 
 
 def _tilt_deg(q: np.ndarray) -> np.ndarray:
