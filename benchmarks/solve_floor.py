@@ -42,7 +42,8 @@ from core.floors import (  # noqa: E402
     distance_weights,
     model_span_error_cm,
     nearest_poses,
-    oracle_neighbours,
+    oracle_cameras,
+    pose_distances,
 )
 from core.knowledge_base import load_knowledge_base, normalise_rotations  # noqa: E402
 from core.mocap import load_clip  # noqa: E402
@@ -68,6 +69,7 @@ def density(kb, truths: dict, fractions, draws: int = 5) -> list[dict]:
     """Nearest-pose floor per clip on random subsets of the knowledge base's clips."""
     rng = np.random.default_rng(0)
     clip_of = np.asarray(kb.clip_of_pose)
+    distances = {name: pose_distances(kb, truth) for name, truth in truths.items()}  # once
     out = []
     for frac in fractions:
         per_clip = {name: [] for name in truths}
@@ -77,7 +79,8 @@ def density(kb, truths: dict, fractions, draws: int = 5) -> list[dict]:
             mask = keep[clip_of]
             sizes.append(int(mask.sum()))
             for name, truth in truths.items():
-                per_clip[name].append(100 * nearest_poses(kb, truth, 1, mask=mask)[1].mean())
+                nearest = nearest_poses(kb, truth, 1, mask=mask, distances=distances[name])
+                per_clip[name].append(100 * nearest[1].mean())
         row = {"fraction": frac, "poses": float(np.mean(sizes))}
         row.update({name: float(np.mean(v)) for name, v in per_clip.items()})
         out.append(row)
@@ -135,7 +138,9 @@ def main() -> int:
                 elevation_deg=float(el),
                 fps=clip.fps,
             )
-            nb = oracle_neighbours(kb, tracks, truth, args.k)
+            # oracle_neighbours, with the clip's 3D nearest poses found once for all views
+            cameras, valid = oracle_cameras(kb, tracks, poses)
+            nb = (poses, cameras, w, valid)
             oracle.append(
                 error_cm(solve_motion(kb, tracks, config, neighbours=nb).normalised, truth)
             )

@@ -24,8 +24,32 @@ from .tracks import Tracks
 _POSE_CHUNK = 8192  # knowledge-base poses per distance block (a few MB of float32)
 
 
+def pose_distances(kb: KnowledgeBase, truth: np.ndarray) -> np.ndarray:
+    """Mean joint distance (M, N) in metres, float32, from each true pose to every
+    knowledge-base pose.
+
+    Parameters
+    ----------
+    truth : (M, J, 3) normalised positions in metres, J = the knowledge base's joints.
+    """
+    truth = np.asarray(truth, dtype=np.float32)
+    n, j = kb.positions.shape[:2]
+    if truth.ndim != 3 or truth.shape[1:] != (j, 3):
+        raise InputError(f"expected truth of shape (n_frames, {j}, 3), got {truth.shape}")
+    d = np.empty((len(truth), n), dtype=np.float32)
+    for s in range(0, n, _POSE_CHUNK):
+        block = np.asarray(kb.positions[s : s + _POSE_CHUNK], dtype=np.float32)
+        diff = block[None] - truth[:, None]  # (M, chunk, J, 3)
+        d[:, s : s + len(block)] = np.sqrt(np.einsum("mnjd,mnjd->mnj", diff, diff)).mean(-1)
+    return d
+
+
 def nearest_poses(
-    kb: KnowledgeBase, truth: np.ndarray, k: int, mask: np.ndarray | None = None
+    kb: KnowledgeBase,
+    truth: np.ndarray,
+    k: int,
+    mask: np.ndarray | None = None,
+    distances: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k knowledge-base poses nearest each true pose, by mean joint distance.
 
@@ -34,26 +58,23 @@ def nearest_poses(
     truth : (M, J, 3) normalised positions in metres, J = the knowledge base's joints.
     k : neighbours per frame, 1 <= k <= the poses allowed by ``mask``.
     mask : optional (N,) bool, the knowledge-base poses that may be chosen.
+    distances : optional (M, N) :func:`pose_distances` of ``truth``, computed once for several
+        masks.
 
     Returns
     -------
     poses : (M, k) pose indices, nearest first.
     distances : (M, k) mean joint distances in metres.
     """
-    truth = np.asarray(truth, dtype=np.float32)
-    n, j = kb.positions.shape[:2]
-    if truth.ndim != 3 or truth.shape[1:] != (j, 3):
-        raise InputError(f"expected truth of shape (n_frames, {j}, 3), got {truth.shape}")
+    n = kb.positions.shape[0]
     allowed = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     if allowed.shape != (n,):
         raise InputError(f"expected a pose mask of shape ({n},), got {allowed.shape}")
     if not 1 <= k <= int(allowed.sum()):
         raise InputError(f"expected 1 <= k <= {int(allowed.sum())} poses, got {k}")
-    d = np.empty((len(truth), n), dtype=np.float32)
-    for s in range(0, n, _POSE_CHUNK):
-        block = np.asarray(kb.positions[s : s + _POSE_CHUNK], dtype=np.float32)
-        diff = block[None] - truth[:, None]  # (M, chunk, J, 3)
-        d[:, s : s + len(block)] = np.sqrt(np.einsum("mnjd,mnjd->mnj", diff, diff)).mean(-1)
+    d = pose_distances(kb, truth) if distances is None else np.array(distances)
+    if d.shape != (len(truth), n):
+        raise InputError(f"expected distances of shape ({len(truth)}, {n}), got {d.shape}")
     d[:, ~allowed] = np.inf
     part = np.argpartition(d, k - 1, axis=1)[:, :k]
     order = np.argsort(np.take_along_axis(d, part, axis=1), axis=1, kind="stable")
@@ -66,10 +87,9 @@ def oracle_neighbours(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Neighbours as :func:`core.solve.retrieve` gives them, chosen with the truth.
 
-    Each frame gets the k poses nearest the true pose in 3D; each pose gets the camera of the
-    knowledge base's grid whose stored 2D feature is closest to the frame's tracks; weights are
-    :func:`distance_weights` of the 3D distances. Frames with a
-    feature joint missing get ``valid`` False (the solver bridges them).
+    Each frame gets the k poses nearest the true pose in 3D (:func:`nearest_poses`), each with
+    its camera by :func:`oracle_cameras`; weights are :func:`distance_weights` of the 3D
+    distances.
 
     Parameters
     ----------
@@ -80,18 +100,22 @@ def oracle_neighbours(
     -------
     poses, cameras : (M, k) int64; weights : (M, k) float64; valid : (M,) bool.
     """
-    if feature_set not in kb.features:
-        raise InputError(
-            f"expected a feature set of the knowledge base {sorted(kb.features)}, got "
-            f"{feature_set!r}"
-        )
-    joints = kb.feature_joints[feature_set]
-    missing = [n for n in joints if n not in tracks.joint_names]
-    if missing:
-        raise InputError(f"expected tracks of every {feature_set} joint, got none of {missing}")
     if len(truth) != tracks.n_frames:
         raise InputError(f"expected {tracks.n_frames} true poses, got {len(truth)}")
+    _feature_joints(kb, tracks, feature_set)  # before the distances: bad input fails fast
     poses, dist = nearest_poses(kb, truth, k)
+    cameras, valid = oracle_cameras(kb, tracks, poses, feature_set)
+    return poses, cameras, distance_weights(dist), valid
+
+
+def oracle_cameras(
+    kb: KnowledgeBase, tracks: Tracks, poses: np.ndarray, feature_set: str = "F5"
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each frame's poses (M, K), the camera of the knowledge base's grid whose stored 2D
+    feature is closest to the frame's tracks: cameras (M, K) int64 and valid (M,) bool, False
+    where a joint of ``feature_set`` is missing (the solver bridges those frames)."""
+    joints = _feature_joints(kb, tracks, feature_set)
+    poses = np.asarray(poses)
     cols = [tracks.joint_names.index(n) for n in joints]
     points = tracks.image_up()[:, cols]
     valid = np.isfinite(points).all(axis=(1, 2))
@@ -103,8 +127,22 @@ def oracle_neighbours(
     for t in np.flatnonzero(valid):
         rows = (poses[t][:, None] * c + np.arange(c)[None]).ravel()
         fd = np.linalg.norm(np.asarray(feats[rows]) - query[t], axis=-1)
-        cameras[t] = fd.reshape(k, c).argmin(axis=1)
-    return poses, cameras, distance_weights(dist), valid
+        cameras[t] = fd.reshape(poses.shape[1], c).argmin(axis=1)
+    return cameras, valid
+
+
+def _feature_joints(kb: KnowledgeBase, tracks: Tracks, feature_set: str) -> tuple[str, ...]:
+    """The joints of a knowledge-base feature set, all of which ``tracks`` must hold."""
+    if feature_set not in kb.features:
+        raise InputError(
+            f"expected a feature set of the knowledge base {sorted(kb.features)}, got "
+            f"{feature_set!r}"
+        )
+    joints = kb.feature_joints[feature_set]
+    missing = [n for n in joints if n not in tracks.joint_names]
+    if missing:
+        raise InputError(f"expected tracks of every {feature_set} joint, got none of {missing}")
+    return joints
 
 
 def distance_weights(distances: np.ndarray) -> np.ndarray:
