@@ -140,12 +140,15 @@ def known_3d_of_clip(clip: bpy.types.MovieClip, n_frames: int):
 
 def set_known_3d(clip: bpy.types.MovieClip, tracks) -> None:
     """Store ``tracks``' known 3D poses on the clip (or remove them when it has none)."""
-    if tracks.known_frames:
+    _store_known_3d(clip, tracks.known_frames, tracks.known_positions)
+
+
+def _store_known_3d(clip: bpy.types.MovieClip, frames, points) -> None:
+    """The clip's known 3D poses become frames (n,) with points (n, 19, 3); none removes the
+    property."""
+    if len(frames):
         clip[KNOWN_3D_PROP] = json.dumps(
-            {
-                "frames": [int(f) for f in tracks.known_frames],
-                "points": np.asarray(tracks.known_positions).tolist(),
-            }
+            {"frames": [int(f) for f in frames], "points": np.asarray(points).tolist()}
         )
     elif KNOWN_3D_PROP in clip:
         del clip[KNOWN_3D_PROP]
@@ -168,11 +171,8 @@ def set_known_pose(clip: bpy.types.MovieClip, frame: int, positions: np.ndarray)
         raise _input_error(f"expected 19 finite joint positions (19, 3), got {positions.shape}")
     frames, points = known_3d_of_clip(clip, int(clip.frame_duration))
     keep = [i for i, f in enumerate(frames) if f != frame]
-    new_frames = [frames[i] for i in keep] + [int(frame)]
     new_points = [points[i] for i in keep] + [positions]
-    clip[KNOWN_3D_PROP] = json.dumps(
-        {"frames": new_frames, "points": np.asarray(new_points).tolist()}
-    )
+    _store_known_3d(clip, [frames[i] for i in keep] + [int(frame)], new_points)
 
 
 def remove_known_pose(clip: bpy.types.MovieClip, frame: int) -> bool:
@@ -181,12 +181,7 @@ def remove_known_pose(clip: bpy.types.MovieClip, frame: int) -> bool:
     if frame not in frames:
         return False
     keep = [i for i, f in enumerate(frames) if f != frame]
-    if keep:
-        clip[KNOWN_3D_PROP] = json.dumps(
-            {"frames": [frames[i] for i in keep], "points": points[keep].tolist()}
-        )
-    else:
-        del clip[KNOWN_3D_PROP]
+    _store_known_3d(clip, [frames[i] for i in keep], points[keep])
     return True
 
 
