@@ -285,12 +285,7 @@ def _check_known(frames: object, positions: object, n_frames: int):
         if positions is not None and np.size(positions):
             raise InputError("expected known_frames for the known 3D positions, got none")
         return (), None
-    bad = [f for f in frames if isinstance(f, bool) or not isinstance(f, int | np.integer)]
-    if bad:
-        raise InputError(f"expected integer known frames, got {bad}")
-    out = [int(f) for f in frames if not 0 <= f < n_frames]
-    if out:
-        raise InputError(f"expected known frames in 0..{n_frames - 1}, got {out}")
+    frames = _frame_numbers(frames, n_frames, "known frames")
     if len(set(frames)) != len(frames):
         raise InputError(f"expected distinct known frames, got {list(frames)}")
     p = np.array(positions, dtype=np.float64) if positions is not None else np.zeros((0,))
@@ -304,7 +299,7 @@ def _check_known(frames: object, positions: object, n_frames: int):
     order = np.argsort(frames, kind="stable")
     p = p[order]
     p.flags.writeable = False
-    return tuple(int(frames[i]) for i in order), p
+    return tuple(frames[i] for i in order), p
 
 
 def _points_from_frames(frames: object, n_joints: int) -> np.ndarray:
@@ -370,15 +365,20 @@ def check_image_size(size: object) -> tuple[int, int]:
     return int(size[0]), int(size[1])
 
 
-def _check_keyframes(keyframes: object, n_frames: int) -> tuple[int, ...]:
-    keys = tuple(keyframes)
-    bad = [k for k in keys if isinstance(k, bool) or not isinstance(k, int | np.integer)]
+def _frame_numbers(frames: object, n_frames: int, what: str) -> tuple[int, ...]:
+    """``frames`` as ints, each in 0..n_frames - 1; InputError naming ``what`` otherwise."""
+    frames = tuple(frames)
+    bad = [f for f in frames if isinstance(f, bool) or not isinstance(f, int | np.integer)]
     if bad:
-        raise InputError(f"expected integer keyframes, got {bad}")
-    out = [k for k in keys if not 0 <= k < n_frames]
+        raise InputError(f"expected integer {what}, got {bad}")
+    out = [int(f) for f in frames if not 0 <= f < n_frames]
     if out:
-        raise InputError(f"expected keyframes in 0..{n_frames - 1}, got {[int(k) for k in out]}")
-    return tuple(sorted({int(k) for k in keys}))
+        raise InputError(f"expected {what} in 0..{n_frames - 1}, got {out}")
+    return tuple(int(f) for f in frames)
+
+
+def _check_keyframes(keyframes: object, n_frames: int) -> tuple[int, ...]:
+    return tuple(sorted(set(_frame_numbers(keyframes, n_frames, "keyframes"))))
 
 
 def _show(value: object) -> str:
