@@ -18,7 +18,8 @@ the feet; keypoints without a canonical joint (eyes, ears, small toes, heels) ar
 One person is followed through the video: in the first frame with people, the one with the
 highest mean keypoint confidence; in every later frame, the one nearest to the last choice (mean
 distance over the joints both see, confident enough), or the most confident one if no joint is
-shared. Frames without people have every joint missing.
+shared (``keypoints.choose_person``). Frames without people have every joint missing. Each point's
+confidence becomes its weight in the track file.
 """
 
 import json
@@ -29,8 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from .. import checks
-from ..body.canonical import CANONICAL_JOINTS
 from ..errors import InputError
+from .keypoints import (
+    DEFAULT_MIN_CONFIDENCE,
+    KeypointLayout,
+    check_keypoints,
+    check_min_confidence,
+    tracks_from_people,
+)
 from .tracks import Tracks, check_fps, check_image_size
 
 BODY_25 = {
@@ -72,11 +79,13 @@ COCO_18 = {
 }
 """COCO (18 keypoints) index -> canonical joint."""
 
-LAYOUTS = {25: ("BODY_25", BODY_25), 18: ("COCO", COCO_18)}
-"""Keypoint count -> (model name, index -> canonical joint)."""
+LAYOUTS = {
+    25: KeypointLayout("BODY_25", 25, BODY_25),
+    18: KeypointLayout("COCO", 18, COCO_18),
+}
+"""Keypoint count -> its layout (model name, index -> canonical joint)."""
 
 PATTERN = "*_keypoints.json"
-DEFAULT_MIN_CONFIDENCE = 0.1
 
 
 def openpose_files(folder: str | os.PathLike) -> list[Path]:
@@ -116,7 +125,8 @@ def read_openpose(
     Returns
     -------
     Tracks of shape (n_files, n_joints, 2), joints in canonical order (14 for COCO, 17 for
-    BODY_25), ``meta`` = {"source": "openpose", "model": "BODY_25" or "COCO", "people": (n_files,)
+    BODY_25), ``weights`` the keypoints' confidences (``keypoints.tracks_from_people``),
+    ``meta`` = {"source": "openpose", "model": "BODY_25" or "COCO", "people": (n_files,)
     number of people per frame, "person": (n_files,) index of the chosen person or -1}.
 
     Raises
@@ -126,8 +136,7 @@ def read_openpose(
     the other files).
     """
     files = openpose_files(folder)
-    if not (isinstance(min_confidence, int | float) and 0.0 <= min_confidence <= 1.0):
-        raise InputError(f"expected min_confidence in [0, 1], got {min_confidence!r}")
+    min_confidence = check_min_confidence(min_confidence)
     try:  # the caller's image size and frame rate, before reading every file
         check_image_size(image_size)
         check_fps(fps)
@@ -139,58 +148,10 @@ def read_openpose(
         raise InputError(
             f"{Path(folder)}: expected a person in some of {len(files)} files, got none"
         )
-    model, mapping = LAYOUTS[n_keypoints]
-    chosen = choose_person(frames, min_confidence)
-    index = sorted(mapping, key=lambda i: CANONICAL_JOINTS.index(mapping[i]))
-    names = tuple(mapping[i] for i in index)
-    points = np.full((len(frames), len(index), 2), np.nan)
-    for t, (people, p) in enumerate(zip(frames, chosen, strict=True)):
-        if p < 0:
-            continue
-        keypoints = people[p, index]  # (J, 3)
-        ok = (keypoints[:, 2] > 0) & (keypoints[:, 2] >= min_confidence)
-        points[t, ok] = keypoints[ok, :2]
-    meta = {
-        "source": "openpose",
-        "model": model,
-        "people": [int(people.shape[0]) for people in frames],
-        "person": [int(p) for p in chosen],
-    }
-    try:
-        return Tracks(points, names, fps, image_size, (), meta)
-    except InputError as e:  # e.g. keypoints far outside the image
-        raise InputError(f"{Path(folder)}: {e}") from None
-
-
-def choose_person(frames: list[np.ndarray], min_confidence: float) -> np.ndarray:
-    """Index of the followed person in each frame, -1 where a frame has no people.
-
-    Parameters
-    ----------
-    frames : per frame, (n_people, n_keypoints, 3) arrays of x, y, confidence.
-    min_confidence : keypoints below it do not count for the distance between people.
-
-    Returns
-    -------
-    (n_frames,) int array.
-    """
-    chosen = np.full(len(frames), -1, dtype=np.int64)
-    last = last_seen = None  # keypoints (n_keypoints, 3) of the last choice, and which count
-    for t, people in enumerate(frames):
-        if people.shape[0] == 0:
-            continue
-        seen = (people[..., 2] > 0) & (people[..., 2] >= min_confidence)  # (P, K)
-        p = int(np.argmax(people[..., 2].mean(axis=1)))
-        if last is not None:
-            both = seen & last_seen
-            shared = both.sum(axis=1)
-            if shared.any():
-                dist = np.linalg.norm(people[..., :2] - last[:, :2], axis=-1)  # (P, K)
-                mean = (dist * both).sum(axis=1) / np.maximum(shared, 1)
-                p = int(np.argmin(np.where(shared > 0, mean, np.inf)))
-        chosen[t] = p
-        last, last_seen = people[p], seen[p]
-    return chosen
+    layout = LAYOUTS[n_keypoints]
+    return tracks_from_people(
+        frames, layout, image_size, fps, min_confidence, "openpose", str(Path(folder))
+    )
 
 
 def _read_people(path: Path) -> np.ndarray:
@@ -217,7 +178,7 @@ def _read_people(path: Path) -> np.ndarray:
         row = np.asarray(values, dtype=np.float64).reshape(-1, 3)
         if not np.isfinite(row).all():
             raise InputError(f"{path.name}: person {i}: expected finite keypoint values")
-        _check_keypoints(row, f"{path.name}: person {i}")
+        check_keypoints(row, f"{path.name}: person {i}")
         rows.append(row)
     if rows and len({r.shape[0] for r in rows}) > 1:
         raise InputError(f"{path.name}: expected one keypoint count for every person, got mixed")
@@ -238,24 +199,6 @@ def _layout_count(frames: list[np.ndarray], files: list[Path]) -> int | None:
                 f"got {people.shape[1]}"
             )
     return None if first is None else first[0]
-
-
-def _check_keypoints(row: np.ndarray, label: str) -> None:
-    """InputError for pixel coordinates beyond ``checks.MAX_PIXELS`` or a confidence outside
-    [0, 1] in keypoints (n, 3)."""
-    far = np.flatnonzero(np.abs(row[:, :2]).max(axis=1) > checks.MAX_PIXELS)
-    if far.size:
-        k = int(far[0])
-        raise InputError(
-            f"{label}: keypoint {k}: expected x and y within +-{checks.MAX_PIXELS:g} px, got "
-            f"{checks.show(row[k, :2])}"
-        )
-    odd = np.flatnonzero((row[:, 2] < 0) | (row[:, 2] > 1))
-    if odd.size:
-        k = int(odd[0])
-        raise InputError(
-            f"{label}: keypoint {k}: expected a confidence in [0, 1], got {float(row[k, 2])!r}"
-        )
 
 
 def _syntax_error(path: Path, e: json.JSONDecodeError) -> str:
