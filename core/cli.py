@@ -1,7 +1,7 @@
 """Command line: ``python -m core <command> ...`` (run from the repo root).
 
-Commands: ``kb build``, ``kb info``, ``synth``, ``solve video``, ``solve image``,
-``evaluate retrieval``, ``evaluate video``, ``evaluate image``. Every failure prints one line
+Commands: ``kb build``, ``kb info``, ``synth``, ``tracks import``, ``solve video``,
+``solve image``, ``evaluate retrieval``, ``evaluate video``, ``evaluate image``. Every failure prints one line
 ``error: ...`` on stderr and exits non-zero; Ctrl-C exits 130. Paths and numbers are checked
 before any work (``core.checks``: an input file that is a file, an output in a writable folder,
 numbers finite and in range), and a command writes all its outputs or none
@@ -131,6 +131,40 @@ def _synth(args: argparse.Namespace) -> int:
         "camera": tracks.meta.get("camera"),
     }
     _print_json(summary, indent=None)
+    return 0
+
+
+def _tracks_import(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .formats.keypoint_files import read_keypoint_file
+    from .formats.tracks import write_tracks
+
+    source = Path(args.source)
+    if not source.is_dir():
+        checks.existing_file(source, "keypoint")
+    checks.output_file(args.out, "tracks")
+    _check_args(args, fps=checks.FPS_RANGE, min_confidence=(0.0, 1.0))
+    _check_args(args, image_size=(1, checks.MAX_IMAGE_SIDE))
+    size = tuple(args.image_size) if args.image_size else None
+    tracks = read_keypoint_file(source, size, args.fps, args.min_confidence, args.format)
+    with outputs([args.out], "tracks") as (tmp,):
+        write_tracks(tmp, tracks)
+    w = tracks.point_weights()
+    seen = np.isfinite(tracks.points[..., 0])
+    _print_json(
+        {
+            "out": str(args.out),
+            "source": tracks.meta.get("source", "tracks"),
+            "model": tracks.meta.get("model"),
+            "n_frames": tracks.n_frames,
+            "image_size": list(tracks.image_size),
+            "joints": list(tracks.joint_names),
+            "frames_with_person": int(seen.any(axis=1).sum()),
+            "points_seen": round(float(seen.mean()), 4),
+            "mean_weight": round(float(w[seen].mean()), 4) if seen.any() else None,
+        }
+    )
     return 0
 
 
@@ -272,9 +306,12 @@ def _solve_image(args: argparse.Namespace) -> int:
     _check_outputs([args.out], "result")
     kb = load_knowledge_base(Path(args.kb))
     tracks = read_tracks(Path(args.joints))
-    if args.robust:
+    if args.robust:  # the file's per-point weights are the joints' confidences (clicks: 1)
         config = load_robust_image_config(args.robust_config)
-        result = solve_images_robust(kb, tracks, config, progress=_progress_printer(args.progress))
+        conf = tracks.point_weights() if tracks.weights is not None else None
+        result = solve_images_robust(
+            kb, tracks, config, confidences=conf, progress=_progress_printer(args.progress)
+        )
     else:
         config = load_image_config(args.config)
         result = solve_images(kb, tracks, config, progress=_progress_printer(args.progress))
@@ -418,6 +455,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_synth(sub)
 
+    tr = sub.add_parser("tracks", help="2D track files")
+    tr_sub = tr.add_subparsers(dest="tracks_command", required=True)
+    _add_tracks_import(tr_sub)
+
     so = sub.add_parser("solve", help="reconstruct 3D motion")
     so_sub = so.add_subparsers(dest="solve_command", required=True)
     _add_solve_video(so_sub)
@@ -486,6 +527,32 @@ def _add_synth(commands: argparse._SubParsersAction) -> None:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True)
     s.set_defaults(func=_synth)
+
+
+def _add_tracks_import(commands: argparse._SubParsersAction) -> None:
+    t = commands.add_parser(
+        "import", help="a 2D detector's keypoints (COCO, BlazePose, OpenPose) -> tracks file"
+    )
+    t.add_argument(
+        "source", help="COCO keypoint JSON, BlazePose JSON/CSV, or an OpenPose folder or file"
+    )
+    t.add_argument("--out", required=True, help="pose_from_video.tracks/1 JSON to write")
+    t.add_argument(
+        "--format", default="auto", choices=["auto", "coco", "blazepose", "openpose", "tracks"]
+    )
+    t.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("W", "H"),
+        help="pixels; needed by OpenPose, COCO results and normalised BlazePose without one",
+    )
+    t.add_argument("--fps", type=float, default=30.0, help="frames per second (30)")
+    t.add_argument(
+        "--min-confidence", type=float, default=0.1, help="keypoints below it are missing (0.1)"
+    )
+    t.set_defaults(func=_tracks_import)
 
 
 def _add_solve_video(commands: argparse._SubParsersAction) -> None:

@@ -1,6 +1,7 @@
 """Real inputs of every format, from the shared data, for the hostile-input tests and the fuzz
-suite to corrupt: tracks (with a known 3D pose), markers, OpenPose frames, BVH, DeepMimic and
-ASF/AMC, each small enough to read in milliseconds."""
+suite to corrupt: tracks (with a known 3D pose), markers, OpenPose frames, COCO keypoint
+results, BlazePose landmarks, BVH, DeepMimic and ASF/AMC, each small enough to read in
+milliseconds."""
 
 import functools
 import json
@@ -71,6 +72,112 @@ def openpose_frames(n_frames: int = 4) -> list[dict]:
         person = {"person_id": [-1], "pose_keypoints_2d": keypoints.ravel().tolist()}
         frames.append({"version": 1.3, "people": [person]})
     return frames
+
+
+def projected_walk(n_frames: int = 4, az: float = 30.0) -> np.ndarray:
+    """(n_frames, 19, 2) pixels of the real walk's canonical joints, 1280 x 720, from ``az``."""
+    pos = walk_positions()[:n_frames]
+    config = SyntheticConfig(azimuth_deg=az, elevation_deg=10.0, joints=CANONICAL_JOINTS)
+    return synthesize_tracks(pos, CANONICAL_JOINTS, config).points
+
+
+def _face(head: np.ndarray, neck: np.ndarray, offsets) -> np.ndarray:
+    """Points around the head (2,): ``offsets`` (n, 2) in head-neck lengths, x right, y up the
+    head."""
+    up = head - neck
+    side = np.array([-up[1], up[0]])
+    return head + np.asarray(offsets, float) @ np.stack([side, up])
+
+
+def coco_results(n_frames: int = 4, seed: int = 0) -> list[dict]:
+    """COCO keypoint results (a detector's, the form COCO's evaluation takes) of the real walk:
+    one person per image id 1..n_frames, the 13 mapped joints at the projection, eyes and ears
+    around the head, scores in [0.55, 0.98]."""
+    from core.formats.coco import COCO_17
+
+    rng = np.random.default_rng(seed)
+    points = projected_walk(n_frames)
+    c = CANONICAL_JOINTS.index
+    out = []
+    for t in range(n_frames):
+        kp = np.zeros((17, 3))
+        for k, joint in COCO_17.items():
+            kp[k, :2] = points[t, c(joint)]
+        eyes_ears = [(-0.15, 0.1), (0.15, 0.1), (-0.35, 0.0), (0.35, 0.0)]
+        kp[1:5, :2] = _face(points[t, c("head")], points[t, c("neck")], eyes_ears)
+        kp[:, 2] = rng.uniform(0.55, 0.98, 17).round(3)
+        out.append(
+            {
+                "image_id": t + 1,
+                "category_id": 1,
+                "keypoints": kp.round(2).ravel().tolist(),
+                "score": 0.9,
+            }
+        )
+    return out
+
+
+def blazepose_landmarks(n_frames: int = 4, seed: int = 0) -> np.ndarray:
+    """(n_frames, 33, 4) BlazePose landmarks of the real walk: x, y normalised to 1280 x 720,
+    z, visibility in [0.5, 0.99]; face points around the head, hand points at the wrists, heels
+    at the ankles, foot indices at the feet."""
+    from core.formats.blazepose import BLAZEPOSE_33, LANDMARKS
+
+    rng = np.random.default_rng(seed)
+    points = projected_walk(n_frames)
+    c = CANONICAL_JOINTS.index
+    out = np.zeros((n_frames, 33, 4))
+    for t in range(n_frames):
+        p = {n: points[t, c(n)] for n in CANONICAL_JOINTS}
+        for k, joint in BLAZEPOSE_33.items():
+            out[t, k, :2] = p[joint]
+        face = [(-0.1, 0.1), (-0.15, 0.1), (-0.2, 0.1), (0.1, 0.1), (0.15, 0.1), (0.2, 0.1)]
+        face += [(-0.35, 0.0), (0.35, 0.0), (-0.1, -0.2), (0.1, -0.2)]
+        out[t, 1:11, :2] = _face(p["head"], p["neck"], face)
+        for k, name in enumerate(LANDMARKS):
+            for side in ("left", "right"):
+                if name in (f"{side}_pinky", f"{side}_index", f"{side}_thumb"):
+                    out[t, k, :2] = p[f"{side}_wrist"] + rng.normal(0, 3, 2)
+                elif name == f"{side}_heel":
+                    out[t, k, :2] = p[f"{side}_ankle"] + [0, 4]
+                elif name == f"{side}_foot_index":
+                    out[t, k, :2] = p[f"{side}_foot"]
+    out[..., :2] /= (1280.0, 720.0)
+    out[..., 2] = rng.normal(0, 0.1, (n_frames, 33))
+    out[..., 3] = rng.uniform(0.5, 0.99, (n_frames, 33))
+    return out.round(6)
+
+
+def blazepose_json(n_frames: int = 4) -> dict:
+    """MediaPipe-style JSON of ``blazepose_landmarks``: frames of ``pose_landmarks`` objects."""
+    marks = blazepose_landmarks(n_frames)
+    frames = [
+        {
+            "frame": t,
+            "pose_landmarks": [
+                {"x": m[0], "y": m[1], "z": m[2], "visibility": m[3]} for m in marks[t].tolist()
+            ],
+        }
+        for t in range(n_frames)
+    ]
+    return {"image_size": [1280, 720], "fps": 30.0, "frames": frames}
+
+
+def blazepose_csv(n_frames: int = 4, wide: bool = False) -> str:
+    """``blazepose_landmarks`` as CSV: one row per landmark (frame, landmark, x, y, z,
+    visibility), or with ``wide`` one row per frame (frame, x0, y0, z0, visibility0, ...)."""
+    marks = blazepose_landmarks(n_frames)
+    if wide:
+        head = ["frame"] + [f"{a}{k}" for k in range(33) for a in ("x", "y", "z", "visibility")]
+        rows = [[str(t)] + [repr(v) for v in marks[t].ravel().tolist()] for t in range(n_frames)]
+    else:
+        head = ["frame", "landmark", "x", "y", "z", "visibility"]
+        rows = [
+            [str(t), str(k)] + [repr(v) for v in marks[t, k].tolist()]
+            for t in range(n_frames)
+            for k in range(33)
+        ]
+    return "\n".join(",".join(r) for r in [head, *rows]) + "\n"
 
 
 def write_openpose(folder: Path, frames: list) -> Path:
