@@ -1,10 +1,10 @@
 """Command line: ``python -m core <command> ...`` (run from the repo root).
 
 Commands: ``kb build``, ``kb info``, ``synth``, ``tracks import``, ``solve video``,
-``solve image``, ``evaluate retrieval``, ``evaluate video``, ``evaluate image``. Every failure prints one line
-``error: ...`` on stderr and exits non-zero; Ctrl-C exits 130. Paths and numbers are checked
-before any work (``core.checks``: an input file that is a file, an output in a writable folder,
-numbers finite and in range), and a command writes all its outputs or none
+``solve image``, ``evaluate retrieval``, ``evaluate video``, ``evaluate image``. Every failure
+prints one line ``error: ...`` on stderr and exits non-zero; Ctrl-C exits 130. Paths and
+numbers are checked before any work (``core.checks``: an input file that is a file, an output in
+a writable folder, numbers finite and in range), and a command writes all its outputs or none
 (``core.outputs``): each goes to a temporary file renamed into place only when every output has
 been written.
 """
