@@ -236,7 +236,10 @@ def _csv_frames(path: Path) -> list[list[np.ndarray]]:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as e:
         raise InputError(f"{path}: expected UTF-8 CSV text, got undecodable bytes ({e})") from None
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as e:  # a field over the csv module's limit, a NUL byte
+        raise InputError(f"{path}: expected CSV text, got {e}") from None
     rows = [r for r in rows if any(c.strip() for c in r)]
     if len(rows) < 2:
         raise InputError(f"{path}: expected a header row and data rows, got {len(rows)} rows")
@@ -284,7 +287,7 @@ def _long_frames(path: Path, header, rows, idc) -> list[list[np.ndarray]]:
     for r, row in enumerate(rows):
         frame = _frame_index(path, _cell(path, row, fc, r, "frame"), r)
         k = _cell(path, row, idc, r, header[idc])
-        if not (k == int(k) and 0 <= k < len(LANDMARKS)):
+        if not (0 <= k < len(LANDMARKS) and k == int(k)):  # NaN (an empty cell) too
             raise InputError(
                 f"{path}: row {r + 2}, column {header[idc]!r}: expected a landmark 0-32, got {k!r}"
             )

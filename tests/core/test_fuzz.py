@@ -7,8 +7,8 @@ booleans, nesting 70 deep), a key or item deleted or duplicated, a list halved, 
 scaled (by 0, 1e-300, 1e300, 2^63) or collapsed onto one point; or in the text a token replaced
 (``inf``, ``1e999``, ``'\u00b2'``, 400 nines), a line deleted, duplicated, swapped or inserted, the
 file cut short, a character or 100,000 brackets inserted. Formats: tracks, known 3D poses, image
-joints (files and the ``Tracks`` constructor the Blender bridge calls), markers, OpenPose,
-DeepMimic, BVH, ASF/AMC, and the command line's paths and numbers (``synth``: inputs that are
+joints (files and the ``Tracks`` constructor the Blender bridge calls), markers, OpenPose, COCO
+keypoint results, BlazePose landmarks (JSON and CSV), DeepMimic, BVH, ASF/AMC, and the command line's paths and numbers (``synth``: inputs that are
 folders, broken links, devices; outputs in missing folders or under files; numbers such as
 ``nan``, ``1e999``, ``-1``).
 
@@ -40,6 +40,8 @@ from hypothesis import strategies as st
 from core.body.canonical import CANONICAL_JOINTS
 from core.cli import main
 from core.errors import InputError
+from core.formats.blazepose import read_blazepose
+from core.formats.coco import read_coco_keypoints
 from core.formats.markers import read_markers
 from core.formats.openpose import read_openpose
 from core.formats.tracks import Tracks, read_tracks
@@ -72,7 +74,10 @@ from .hostile_data import (
     BANDAI,
     WALK,
     amc_text,
+    blazepose_csv,
+    blazepose_json,
     bvh_text,
+    coco_results,
     deepmimic_dict,
     markers_dict,
     needs_data,
@@ -123,6 +128,9 @@ class Fuzz:
         self.photo = self._photo()
         self.markers = markers_dict()
         self.openpose = openpose_frames(4)
+        self.coco = coco_results(4)
+        self.blazepose = blazepose_json(4)
+        self.blazepose_csv = blazepose_csv(3)
         self.deepmimic = deepmimic_dict(8)
         self.bvh = bvh_text(8)
         self.amc = amc_text(6)
@@ -228,6 +236,28 @@ def run_openpose(fz: Fuzz, case):
     fps = hostile if tm[0][1] % 7 == 0 else 30.0
     names = ("op",) + tuple(p.name for p in folder.iterdir())
     return (lambda: tracks_problem(read_openpose(folder, size, fps))), names
+
+
+def _hostile_size(case) -> tuple | None:
+    """Now and then a bad image size argument, now and then none (the file's, if any)."""
+    _, _, jm, tm, _ = case
+    k = tm[0][1] % 6
+    return (jm[0][2], 720) if k == 0 else None if k == 1 else (1280, 720)
+
+
+def run_coco(fz: Fuzz, case):
+    path = fz.write("results.json", _json_body(fz, case))
+    size = _hostile_size(case)
+    return (lambda: tracks_problem(read_coco_keypoints(path, size))), (path.name,)
+
+
+def run_blazepose(fz: Fuzz, case):
+    if case[1] == "csv":
+        path = fz.write("pose.csv", mutate_text(fz.blazepose_csv, case[3]))
+    else:
+        path = fz.write("pose.json", _json_body(fz, case))
+    size = _hostile_size(case)
+    return (lambda: tracks_problem(read_blazepose(path, size))), (path.name,)
 
 
 def run_deepmimic(fz: Fuzz, case):
@@ -378,6 +408,8 @@ FORMATS = {
     "image joints": (_case("photo", ["json"] * 3 + ["text", "array", "array"]), run_image),
     "markers": (_case("markers", JSON_MODES), run_markers),
     "OpenPose": (_case("openpose", JSON_MODES), run_openpose),
+    "COCO keypoints": (_case("coco", JSON_MODES), run_coco),
+    "BlazePose": (_case("blazepose", JSON_MODES + ["csv", "csv"]), run_blazepose),
     "DeepMimic": (_case("deepmimic", JSON_MODES), run_deepmimic),
     "BVH": (_case("bvh", ["text"]), run_bvh),
     "ASF/AMC": (_case("amc", ["amc"] * 3 + ["asf"]), run_asf_amc),
