@@ -8,9 +8,9 @@ scaled (by 0, 1e-300, 1e300, 2^63) or collapsed onto one point; or in the text a
 (``inf``, ``1e999``, ``'\u00b2'``, 400 nines), a line deleted, duplicated, swapped or inserted, the
 file cut short, a character or 100,000 brackets inserted. Formats: tracks, known 3D poses, image
 joints (files and the ``Tracks`` constructor the Blender bridge calls), markers, OpenPose, COCO
-keypoint results, BlazePose landmarks (JSON and CSV), DeepMimic, BVH, ASF/AMC, and the command line's paths and numbers (``synth``: inputs that are
-folders, broken links, devices; outputs in missing folders or under files; numbers such as
-``nan``, ``1e999``, ``-1``).
+keypoint results, BlazePose landmarks (JSON and CSV), DeepMimic, BVH, ASF/AMC, and the command
+line's paths and numbers (``synth``: inputs that are folders, broken links, devices; outputs in
+missing folders or under files; numbers such as ``nan``, ``1e999``, ``-1``).
 
 Each case is classified (tests/core/fuzz_harness.py holds the mutations, the sanity checks and
 the classification): a clean error (``InputError``, one line, saying "expected", naming the
