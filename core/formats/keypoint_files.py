@@ -34,12 +34,14 @@ def keypoint_kind(path: str | os.PathLike) -> str:
         return "blazepose"
     data = checks.read_json_file(path, "keypoint")
     if isinstance(data, dict):
-        if data.get("format") == FORMAT:
+        if "format" in data:  # ours, or another version: read_tracks says which it expects
             return "tracks"
         if "people" in data:
             return "openpose"
         if "annotations" in data:
             return "coco"
+        if "frames" not in data:
+            return "tracks"  # an object of none of them: the tracks reader names what is wrong
     kind = _kind_of_frames(data.get("frames") if isinstance(data, dict) else data)
     if kind is None:
         raise InputError(

@@ -10,9 +10,13 @@ The pose goes onto an armature made by Pose from Video at one scene frame only: 
 whose other keys stay as they were.
 """
 
+import json
+from pathlib import Path
+
 import bpy
 import numpy as np
 
+from ...core.detect.joints import DEFAULT_MAX_SIDE, detect_canonical
 from ...core.errors import InputError
 from ...core.knowledge.knowledge_base import KnowledgeBase
 from ...core.solve.image import ImagePose
@@ -235,3 +239,121 @@ def key_pose(obj: bpy.types.Object, result: SolveResult, scene_frame: float) -> 
         if j == 0:
             bone.location = location[0]
             bone.keyframe_insert("location", frame=scene_frame, group=name)
+
+
+# --- joints found by the 2D detector ---------------------------------------------------------
+# Detect Joints remembers, per clip frame, where it put each joint and how confident it was, as
+# a JSON text on the clip (saved with the file, undone with the markers):
+#   clip["pose_from_video_detected"] = {"<clip frame>": {joint: [x, y, confidence, relative]}}
+# with x, y the marker's normalised clip coordinates. A marker still there keeps that confidence;
+# one the user moved, or clicked, is full confidence.
+DETECTED_PROP = "pose_from_video_detected"
+MOVED_PX = 0.5
+"""A marker further than this (pixels) from where the detector put it was moved by the user."""
+
+
+def frame_image(clip: bpy.types.MovieClip, clip_frame: int) -> np.ndarray:
+    """(h, w, 3) BGR uint8 pixels of a clip frame (1-based), read from the clip's file (a movie,
+    an image sequence or one image); InputError naming the clip if it cannot be read."""
+    from ...core.tracking.frames import read_frames
+
+    path = Path(bpy.path.abspath(clip.filepath))
+    try:
+        frames = list(read_frames(path, clip_frame - 1, clip_frame))
+    except InputError as e:
+        raise InputError(f"clip {clip.name!r}: {e}") from None
+    if not frames:
+        raise InputError(
+            f"clip {clip.name!r}: expected frame {clip_frame} in {str(path)!r}, got none"
+        )
+    return frames[0]
+
+
+def detect_on_frame(clip: bpy.types.MovieClip, clip_frame: int, max_side: int = DEFAULT_MAX_SIDE):
+    """The detector's joints (``CanonicalJoints``) on a clip frame; InputError naming the clip for
+    an unreadable, tiny or uniform image or no person found."""
+    image = frame_image(clip, clip_frame)
+    try:
+        return detect_canonical(image, max_side=max_side)
+    except InputError as e:
+        raise InputError(f"clip {clip.name!r} frame {clip_frame}: {e}") from None
+
+
+def detected_at(clip: bpy.types.MovieClip, clip_frame: int) -> dict:
+    """{joint: [x, y, confidence, relative]} Detect Joints placed at a clip frame ({} if none)."""
+    text = clip.get(DETECTED_PROP)
+    if not text:
+        return {}
+    try:
+        return dict(json.loads(text).get(str(int(clip_frame)), {}))
+    except (TypeError, ValueError, AttributeError):
+        raise InputError(
+            f"expected clip {clip.name!r} property {DETECTED_PROP!r} as JSON of detected joints, "
+            "got something else"
+        ) from None
+
+
+def _set_detected(clip: bpy.types.MovieClip, clip_frame: int, joints: dict) -> None:
+    text = clip.get(DETECTED_PROP)
+    store = json.loads(text) if text else {}
+    if joints:
+        store[str(int(clip_frame))] = joints
+    else:
+        store.pop(str(int(clip_frame)), None)
+    clip[DETECTED_PROP] = json.dumps(store)
+
+
+def confidence_colour(relative: float) -> tuple[float, float, float]:
+    """A marker's colour for a relative confidence in [0, 1]: red (low), yellow, green (high)."""
+    c = float(np.clip(relative, 0.0, 1.0))
+    return (min(1.0, 2.0 * (1.0 - c)), min(1.0, 2.0 * c), 0.1)
+
+
+def place_detected(
+    clip: bpy.types.MovieClip, clip_frame: int, found, replace: bool = False
+) -> tuple[list[str], list[str]]:
+    """Markers of the detected joints (``core.detect.joints.CanonicalJoints``) at a clip frame,
+    coloured by confidence, and the detection remembered (``DETECTED_PROP``).
+
+    Joints the user placed or skipped at this frame are kept unless ``replace``. Returns the
+    joints placed and the joints kept."""
+    width, height = int(clip.size[0]), int(clip.size[1])
+    states = joint_states(clip, clip_frame)
+    record = {} if replace else detected_at(clip, clip_frame)
+    placed, kept = [], []
+    for name, (x, y), c, rel in zip(
+        found.joint_names, found.positions, found.confidence, found.relative, strict=True
+    ):
+        if not replace and states.get(name, "open") != "open" and name not in record:
+            kept.append(name)
+            continue
+        co = (float(x) / width, 1.0 - float(y) / height)
+        place_joint(clip, name, clip_frame, co)
+        track = clip.tracking.tracks[name]
+        track.use_custom_color = True
+        track.color = confidence_colour(rel)
+        record[name] = [co[0], co[1], float(c), float(rel)]
+        placed.append(name)
+    _set_detected(clip, clip_frame, record)
+    return placed, kept
+
+
+def joint_confidences(clip: bpy.types.MovieClip, clip_frame: int, names) -> np.ndarray | None:
+    """(n,) the confidence of each joint of ``names`` at a clip frame: the detector's relative
+    one for a marker still where Detect Joints put it, 1 for one the user moved or clicked; None
+    when no joint at this frame was detected."""
+    record = detected_at(clip, clip_frame)
+    if not record:
+        return None
+    width, height = int(clip.size[0]), int(clip.size[1])
+    out = np.ones(len(names))
+    for j, name in enumerate(names):
+        entry = record.get(name)
+        track = clip.tracking.tracks.get(name)
+        marker = None if track is None else track.markers.find_frame(clip_frame, exact=True)
+        if entry is None or marker is None:
+            continue
+        moved = np.hypot((marker.co[0] - entry[0]) * width, (marker.co[1] - entry[1]) * height)
+        if moved <= MOVED_PX:
+            out[j] = entry[3]
+    return out

@@ -6,8 +6,13 @@ order, then pose an armature at the current frame from them (seed ch. 6).
   back, Enter or Esc ends.
 - ``pose_from_video.image_place_joint``: place the next joint at a given position (scripts).
 - ``pose_from_video.image_skip_joint``: the next joint is not visible; skip it.
+- ``pose_from_video.detect_joints``: the shipped 2D detector (``core.detect``) finds the
+  person's 14 joints on the current frame and puts them on it as markers, coloured by confidence
+  (red low, green high); joints the user placed stay. An undo step takes them back.
 - ``pose_from_video.pose_from_image``: solve the frame's joints and key the pose at the current
-  frame only, on the active armature: a Pose from Video result armature directly; the
+  frame only (the robust fit of seed ch. 7.4 with the joints' confidences when some were
+  detected: a detected marker keeps its confidence, one the user moved or clicked is 1), on the
+  active armature: a Pose from Video result armature directly; the
   animator's own rig through its Retarget bone map (``pose_rig``); with no armature active, a
   new result armature. A left/right near tie is reported and its mirrored reading remembered
   on the posed object for that frame (``bridge.remember_alternative``).
@@ -19,13 +24,15 @@ import dataclasses
 
 import bpy
 import numpy as np
-from bpy.props import FloatVectorProperty
+from bpy.props import EnumProperty, FloatVectorProperty, IntProperty
 
+from ...core.detect.joints import DEFAULT_MAX_SIDE
 from ...core.errors import InputError
 from ...core.knowledge.knowledge_base import KBSettings, KnowledgeBase
 from ...core.retarget.transfer import STILL
 from ...core.solve.image import solve_image
 from ...core.solve.result import SolveResult
+from ...core.solve.robust_image import solve_image_robust
 from .. import armature, preferences
 from ..retarget import bake
 from ..retarget import bridge as retarget_bridge
@@ -35,7 +42,13 @@ from ..video import kb
 from ..video.markers import clip_from_context, poll_clip
 from . import bridge
 
-IMAGE_FEATURES = ("F5", "F7", "F9", "F11", "F14")
+IMAGE_FEATURES = ("F5", "F7", "F9", "F11", "F14", "upper14", "lower14", "left14", "right14")
+"""The image knowledge base's feature sets: seed table 6.1 and the 14-joint ch. 7 joint sets."""
+FIT_METHODS = [
+    ("AUTO", "Auto", "Robust fit when some joints were detected, else the clicked-joints fit"),
+    ("ROBUST", "Robust", "Retrieval on joint sets, weighted by the joints' confidences (ch. 7)"),
+    ("CLICKED", "Clicked Joints", "Retrieval on all given joints (ch. 6)"),
+]
 
 
 def _clip_frame(context, clip) -> int:
@@ -157,6 +170,52 @@ class POSE_FROM_VIDEO_OT_image_click_joints(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
 
+class POSE_FROM_VIDEO_OT_detect_joints(bpy.types.Operator):
+    """Find the person's 14 joints on this frame with the 2D joint detector and place them as
+    markers, coloured by confidence (red low, green high); joints you placed stay. Drag wrong
+    ones, then Pose from Image"""
+
+    bl_idname = "pose_from_video.detect_joints"
+    bl_label = "Detect Joints"
+    bl_options = {"REGISTER", "UNDO"}
+
+    max_side: IntProperty(
+        name="Detector Image Size",
+        description="The image's longer side is shrunk to this many pixels for the detector "
+        "(it expects a person 60-175 pixels tall: lower it for a large person)",
+        default=DEFAULT_MAX_SIDE,
+        min=64,
+        soft_max=2048,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return poll_clip(cls, context) is not None
+
+    def execute(self, context):
+        clip = clip_from_context(context)
+        frame = _clip_frame(context, clip)
+        try:
+            if not 1 <= frame <= clip.frame_duration:
+                raise InputError(
+                    f"expected the current frame inside clip {clip.name!r}, got scene frame "
+                    f"{context.scene.frame_current}"
+                )
+            found = bridge.detect_on_frame(clip, frame, self.max_side)
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        placed, kept = bridge.place_detected(clip, frame, found)
+        worst = found.joint_names[int(np.argmin(found.relative))]
+        note = f"; kept {len(kept)} you placed" if kept else ""
+        self.report(
+            {"INFO"},
+            f"Detected {len(placed)} joints{note}; least sure: {worst.replace('_', ' ')} "
+            f"({100 * found.relative.min():.0f}% of the best)",
+        )
+        return {"FINISHED"}
+
+
 def image_kb_settings() -> KBSettings:
     """The build settings of the image knowledge base: the image feature sets, 24 x 7 views."""
     return dataclasses.replace(
@@ -240,6 +299,8 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
     bl_label = "Pose from Image"
     bl_options = {"REGISTER", "UNDO"}
 
+    method: EnumProperty(name="Fit", items=FIT_METHODS, default="AUTO")
+
     @classmethod
     def poll(cls, context):
         return poll_clip(cls, context) is not None
@@ -251,7 +312,7 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
         try:
             points, names = bridge.image_points(clip, scene.frame_current)
             knowledge = image_kb(context)
-            pose = solve_image(knowledge, points, names)
+            pose = self._solve(knowledge, clip, _clip_frame(context, clip), points, names)
             result = bridge.one_frame_result(pose, knowledge, armature.fps_from_scene(scene))
             if target is not None and target.type == "ARMATURE":
                 key_onto(context, target, result, f"image {clip.name}")
@@ -274,12 +335,28 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
             if tie
             else ""
         )
+        wrong = getattr(pose, "outliers", None)
+        if wrong is not None and wrong.any():  # the robust fit
+            judged = ", ".join(n.replace("_", " ") for n, w in zip(names, wrong, strict=True) if w)
+            note += f"; judged wrong: {judged}"
         self.report(
             {"WARNING" if tie else "INFO"},
             f"Posed {target.name} at frame {scene.frame_current} from {pose.feature_set}, "
             f"view azimuth {pose.camera.azimuth:.0f}, elevation {pose.camera.elevation:.0f}{note}",
         )
         return {"FINISHED"}
+
+    def _solve(self, knowledge, clip, clip_frame: int, points, names):
+        """The frame's pose: the robust fit with the joints' confidences (detected markers),
+        or the clicked-joints fit, as ``method`` says."""
+        confidences = bridge.joint_confidences(clip, clip_frame, names)
+        robust = self.method == "ROBUST" or (self.method == "AUTO" and confidences is not None)
+        if not robust:
+            return solve_image(knowledge, points, names)
+        if confidences is None:
+            confidences = np.ones(len(names))
+        confidences = np.where(np.isfinite(points).all(axis=1), confidences, 0.0)
+        return solve_image_robust(knowledge, points, names, confidences)
 
 
 class POSE_FROM_VIDEO_OT_use_mirrored_alternative(bpy.types.Operator):
@@ -324,6 +401,7 @@ class POSE_FROM_VIDEO_OT_use_mirrored_alternative(bpy.types.Operator):
 
 
 CLASSES = (
+    POSE_FROM_VIDEO_OT_detect_joints,
     POSE_FROM_VIDEO_OT_image_place_joint,
     POSE_FROM_VIDEO_OT_image_skip_joint,
     POSE_FROM_VIDEO_OT_image_click_joints,

@@ -1,5 +1,7 @@
-"""The Clip Editor sidebar panel "Pose from Image": click a photo's or sketch's joints in order
-(the next one is named), skip hidden ones, then pose the armature at the current frame."""
+"""The Clip Editor sidebar panel "Pose from Image": detect a photo's joints or click them in
+order (the next one is named), skip hidden ones, then pose the armature at the current frame.
+Detected joints are listed with their confidence (relative to the image's most confident one);
+a marker the user moved is listed as moved (full confidence)."""
 
 import bpy
 
@@ -24,6 +26,7 @@ class POSE_FROM_VIDEO_PT_image(bpy.types.Panel):
         if clip is None:
             layout.label(text="Open a photo or drawing as a Movie Clip", icon="INFO")
             return
+        layout.operator("pose_from_video.detect_joints", icon="VIEWZOOM")
         layout.label(text=guidance(context), icon="RESTRICT_SELECT_OFF")
         row = layout.row(align=True)
         row.operator("pose_from_video.image_click_joints", icon="MOUSE_LMB")
@@ -33,6 +36,7 @@ class POSE_FROM_VIDEO_PT_image(bpy.types.Panel):
         placed = sum(s == "placed" for s in states.values())
         skipped = sum(s == "skipped" for s in states.values())
         layout.label(text=f"{placed} placed, {skipped} skipped of {len(states)}")
+        _draw_confidences(layout, clip, frame)
         layout.operator("pose_from_video.pose_from_image", icon="ARMATURE_DATA")
         layout.label(text=target_hint(context))
         hint = alternative_hint(context)
@@ -52,6 +56,22 @@ class POSE_FROM_VIDEO_PT_image(bpy.types.Panel):
             box.operator(
                 "pose_from_video.use_mirrored_alternative", text=text, icon="ARROW_LEFTRIGHT"
             )
+
+
+def _draw_confidences(layout, clip, frame: int) -> None:
+    """A box listing the detected joints at the frame: confidence in %, or "moved"."""
+    detected = bridge.detected_at(clip, frame)
+    if not detected:
+        return
+    names = tuple(n for n in bridge.CLICK_ORDER if n in detected)
+    confidences = bridge.joint_confidences(clip, frame, names)
+    box = layout.box()
+    box.label(text="Detected (confidence of the best joint = 100%)", icon="VIEWZOOM")
+    grid = box.grid_flow(columns=2, even_columns=True)
+    for name, c in zip(names, confidences, strict=True):
+        moved = c == 1.0 and detected[name][3] < 1.0
+        text = "moved" if moved else f"{100 * detected[name][3]:.0f}%"
+        grid.label(text=f"{name.replace('_', ' ')}: {text}")
 
 
 CLASSES = (POSE_FROM_VIDEO_PT_image,)

@@ -253,7 +253,8 @@ def clip_from_tracks(
     disabled marker. Positions are normalised by ``tracks.image_size``, so tracks fit a clip of
     another resolution with the same aspect. With ``replace_keyframes`` the clip's key frames
     become ``tracks.keyframes`` and its known 3D poses ``tracks``' (removed when there are
-    none). Frame t of the tracks lands on clip frame t + 1.
+    none). Frame t of the tracks lands on clip frame t + 1. ``tracks.weights`` (a detector's
+    confidences) are keyed as the tracks' weights (``key_track_weights``).
 
     Returns the tracks written, in ``tracks.joint_names`` order.
     """
@@ -288,10 +289,32 @@ def clip_from_tracks(
         track.markers.foreach_set("search_min", np.tile(search_min, n_frames))
         track.markers.foreach_set("search_max", np.tile(search_max, n_frames))
         written.append(track)
+    if tracks.weights is not None:
+        for track, w in zip(written, tracks.point_weights().T, strict=True):
+            key_track_weights(clip, track, w)
     if replace_keyframes:
         set_keyframes(clip, tracks.keyframes)
         set_known_3d(clip, tracks)
     return written
+
+
+def key_track_weights(
+    clip: bpy.types.MovieClip, track: bpy.types.MovieTrackingTrack, weights: np.ndarray
+) -> None:
+    """Key ``track``'s weight at clip frames 1..n with ``weights`` (n,) in [0, 1] (a detector's
+    confidences; ``track_weights_of_clip`` reads them back), linear between keys, replacing the
+    keys it had."""
+    w = np.clip(np.nan_to_num(np.asarray(weights, dtype=np.float64)), 0.0, 1.0)
+    track.weight = float(w[0])
+    track.keyframe_insert("weight", frame=1)
+    fc = _weight_fcurves(clip)[weight_path(clip, track.name)]
+    fc.keyframe_points.clear()
+    fc.keyframe_points.add(len(w))
+    co = np.column_stack([np.arange(1, len(w) + 1), w]).astype(np.float32).ravel()
+    fc.keyframe_points.foreach_set("co", co)
+    linear = fc.keyframe_points[0].bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+    fc.keyframe_points.foreach_set("interpolation", [linear] * len(w))
+    fc.update()
 
 
 def marker_sizes(

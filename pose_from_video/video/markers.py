@@ -11,6 +11,7 @@ again.
 import contextlib
 
 import bpy
+import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ...core.errors import InputError
@@ -50,11 +51,20 @@ def poll_clip_with_markers(cls, context: bpy.types.Context) -> bool:
 
 class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
     """Add a track for each joint of the marker set at the current frame, laid out as a T-pose
-    for you to drag onto the person (joints that already have a track are kept)"""
+    (or where the 2D joint detector finds the person) for you to drag onto the person (joints
+    that already have a track are kept)"""
 
     bl_idname = "pose_from_video.add_markers"
     bl_label = "Add Joint Markers"
     bl_options = {"REGISTER", "UNDO"}
+
+    detect: BoolProperty(
+        name="Detect Joints",
+        description="Place the markers where the 2D joint detector finds the person on this "
+        "frame (head, hands and feet, or 14 joints) instead of a T-pose",
+        default=False,
+        options={"SKIP_SAVE"},
+    )
 
     @classmethod
     def poll(cls, context):
@@ -66,14 +76,31 @@ class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
         frame = bridge.clip_frame_index(clip, context.scene.frame_current)
         names = marker_joints(settings.marker_set)
         try:
+            positions = self._detected(clip, frame, names) if self.detect else None
             tracker = bridge.TrackerSettings(settings.pattern_size, settings.search_size)
-            created = bridge.add_joint_tracks(clip, names, frame, tracker=tracker)
+            created = bridge.add_joint_tracks(clip, names, frame, positions, tracker=tracker)
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         kept = len(names) - len(created)
-        self.report({"INFO"}, f"Added {len(created)} joint markers ({kept} existed already)")
+        how = " where the detector found them" if self.detect else ""
+        self.report({"INFO"}, f"Added {len(created)} joint markers{how} ({kept} existed already)")
         return {"FINISHED"}
+
+    def _detected(self, clip, frame: int, names) -> np.ndarray:
+        """(n, 2) pixels of ``names`` the detector finds on 0-based ``frame``."""
+        from ..image.bridge import detect_on_frame  # the image feature's, shared
+
+        if not 0 <= frame < clip.frame_duration:
+            raise InputError(f"expected a frame in 0..{clip.frame_duration - 1}, got {frame}")
+        found = detect_on_frame(clip, frame + 1)
+        missing = [n for n in names if n not in found.joint_names]
+        if missing:
+            raise InputError(
+                f"expected a marker set the detector finds (head, hands and feet, or 14 "
+                f"joints), got joints it has not: {missing}"
+            )
+        return found.positions[[found.joint_names.index(n) for n in names]]
 
 
 class POSE_FROM_VIDEO_OT_track(bpy.types.Operator):

@@ -28,7 +28,10 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
 
         col = layout.column(align=True)
         col.prop(settings, "marker_set", text="")
-        col.operator("pose_from_video.add_markers", icon="TRACKER")
+        row = col.row(align=True)
+        row.operator("pose_from_video.add_markers", icon="TRACKER")
+        detected = row.operator("pose_from_video.add_markers", text="Detect", icon="VIEWZOOM")
+        detected.detect = True
         sizes = layout.column(align=True)
         sizes.use_property_split = True
         sizes.prop(settings, "pattern_size")

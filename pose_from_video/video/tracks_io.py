@@ -1,13 +1,17 @@
 """Operators that move 2D joint tracks between a Movie Clip and files: the project's tracks JSON
-(``pose_from_video.tracks/1``, both ways) and OpenPose's per-frame keypoint JSON (import)."""
+(``pose_from_video.tracks/1``, both ways), any detector's keypoints (import: COCO keypoint JSON,
+BlazePose landmarks JSON/CSV, an OpenPose file, told apart by ``core.formats.keypoint_files``)
+and a folder of OpenPose's per-frame keypoint JSON (import). Imported confidences become the
+tracks' keyed weights, which the reconstruction reads as the points' weights."""
 
 import bpy
 from bpy.props import FloatProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ...core.errors import InputError
+from ...core.formats.keypoint_files import keypoint_kind, read_keypoint_file
 from ...core.formats.openpose import read_openpose
-from ...core.formats.tracks import Tracks, read_tracks, write_tracks
+from ...core.formats.tracks import Tracks, write_tracks
 from .. import armature
 from . import bridge
 from .markers import clip_from_context
@@ -44,15 +48,23 @@ def _write_into_clip(
 
 
 class POSE_FROM_VIDEO_OT_import_tracks(bpy.types.Operator, ImportHelper):
-    """Import 2D joint tracks (pose_from_video.tracks/1 JSON) into the clip, replacing tracks of
-    the same joints"""
+    """Import 2D joint tracks into the clip, replacing tracks of the same joints: a
+    pose_from_video.tracks/1 file, or a detector's keypoints (COCO keypoint JSON, BlazePose
+    landmarks JSON or CSV, an OpenPose file), their confidences as the tracks' weights"""
 
     bl_idname = "pose_from_video.import_tracks"
     bl_label = "Import Tracks"
     bl_options = {"REGISTER", "UNDO"}
 
     filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.json;*.csv", options={"HIDDEN"})
+    min_confidence: FloatProperty(
+        name="Minimum Confidence",
+        description="A detector's keypoints less confident than this are missing",
+        default=0.1,
+        min=0.0,
+        max=1.0,
+    )
 
     @classmethod
     def poll(cls, context):
@@ -60,9 +72,12 @@ class POSE_FROM_VIDEO_OT_import_tracks(bpy.types.Operator, ImportHelper):
 
     def execute(self, context):
         clip = clip_from_context(context)
+        path = bpy.path.abspath(self.filepath)
         try:
-            tracks = read_tracks(self.filepath)
-            _write_into_clip(self, clip, tracks)
+            kind = keypoint_kind(path)
+            fps = clip.fps if clip.fps > 0 else armature.fps_from_scene(context.scene)
+            tracks = read_keypoint_file(path, tuple(clip.size), fps, self.min_confidence, kind)
+            _write_into_clip(self, clip, tracks, replace_keyframes=kind == "tracks")
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -166,7 +166,8 @@ def test_the_kind_is_told_by_content(tmp_path):
     write_tracks(tmp_path / "t.json", read_keypoint_file(tmp_path / "a.json", SIZE))
     assert keypoint_kind(tmp_path / "t.json") == "tracks"
     with pytest.raises(InputError, match=r"x.json: expected a keypoint file .* got JSON that is"):
-        keypoint_kind(_write(tmp_path / "x.json", {"hello": 1}))
+        keypoint_kind(_write(tmp_path / "x.json", [[1, 2]]))
+    assert keypoint_kind(_write(tmp_path / "y.json", {"format": "other/1"})) == "tracks"
 
 
 def _bad_coco(tmp_path, edit):
