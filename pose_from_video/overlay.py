@@ -1,8 +1,11 @@
-"""Clip Editor overlay: the reconstructed skeleton projected onto the frame.
+"""Clip Editor overlay: the reconstructed skeleton projected onto the frame, and the detector's
+confidence beside each detected joint marker.
 
 A ``POST_PIXEL`` draw handler of the Clip Editor's main region draws, for the clip's result
 armature (``video/bridge.py``'s ``result_for_clip``), the projected joints stored with
-``store_projection`` as lines between canonical parents and children.
+``store_projection`` as lines between canonical parents and children; and beside each marker
+that Detect Joints placed at the current frame its confidence relative to the image's best joint
+("63%"), or "moved" once the user dragged it (``confidence_labels``).
 
 Coordinates: the Clip Editor sets its main region's ``View2D`` so that view coordinates are the
 frame's pixels, origin bottom-left, y up, with y scaled by ``1 / pixel_aspect`` (Blender's
@@ -10,6 +13,7 @@ frame's pixels, origin bottom-left, y up, with y scaled by ``1 / pixel_aspect`` 
 Stored projections are pixels with y down, so y flips first.
 """
 
+import blf
 import bpy
 import gpu
 import numpy as np
@@ -17,6 +21,7 @@ from gpu_extras.batch import batch_for_shader
 
 from ..core.body.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from ..core.errors import InputError
+from .image import bridge as image_bridge
 from .video import bridge
 
 COLOUR = (1.0, 0.55, 0.1, 0.9)
@@ -73,12 +78,44 @@ def region_from_view(points: np.ndarray, view2d) -> np.ndarray:
     return np.asarray(points, dtype=np.float64) * scale + np.array([x0, y0])
 
 
+def confidence_labels(clip: bpy.types.MovieClip, clip_frame: int) -> list[tuple[str, str, tuple]]:
+    """(joint, label, (x, y) pixels y down at its marker) for each marker Detect Joints placed at
+    a clip frame (1-based): "63%" (its confidence relative to the best joint) or "moved"."""
+    w, h = clip.size
+    out = []
+    for name, (relative, moved) in image_bridge.detected_states(clip, clip_frame).items():
+        co = clip.tracking.tracks[name].markers.find_frame(clip_frame, exact=True).co
+        label = "moved" if moved else f"{100 * relative:.0f}%"
+        out.append((name, label, (co[0] * w, (1.0 - co[1]) * h)))
+    return out
+
+
+def _draw_labels(context, clip) -> None:
+    frame = bridge.clip_frame_index(clip, context.scene.frame_current) + 1
+    labels = confidence_labels(clip, frame)
+    if not labels:
+        return
+    px = np.array([p for _, _, p in labels])
+    view = view_from_pixels(px, clip.size[1], clip.tracking.camera.pixel_aspect)
+    coords = region_from_view(view, context.region.view2d)
+    font = 0
+    blf.size(font, 12)
+    for (_, text, _), (x, y) in zip(labels, coords, strict=True):
+        blf.position(font, float(x) + 8.0, float(y) + 8.0, 0.0)
+        blf.color(font, *COLOUR)
+        blf.draw(font, text)
+
+
 def _draw() -> None:
     context = bpy.context
     space = context.space_data
     clip = getattr(space, "clip", None)
     if clip is None or context.region is None:
         return
+    try:
+        _draw_labels(context, clip)
+    except InputError:  # a damaged record: nothing to draw (Pose from Image reports it)
+        pass
     obj = bridge.result_for_clip(context.scene, clip, context.active_object)
     if obj is None:
         return

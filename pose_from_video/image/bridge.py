@@ -338,22 +338,31 @@ def place_detected(
     return placed, kept
 
 
+def detected_states(clip: bpy.types.MovieClip, clip_frame: int) -> dict[str, tuple[float, bool]]:
+    """{joint: (relative confidence, moved)} of the markers Detect Joints placed at a clip frame
+    that are still there: moved when the user dragged it more than ``MOVED_PX``."""
+    record = detected_at(clip, clip_frame)
+    width, height = int(clip.size[0]), int(clip.size[1])
+    out = {}
+    for name, entry in record.items():
+        track = clip.tracking.tracks.get(name)
+        marker = None if track is None else track.markers.find_frame(clip_frame, exact=True)
+        if marker is None or marker.mute:
+            continue
+        moved = np.hypot((marker.co[0] - entry[0]) * width, (marker.co[1] - entry[1]) * height)
+        out[name] = (float(entry[3]), bool(moved > MOVED_PX))
+    return out
+
+
 def joint_confidences(clip: bpy.types.MovieClip, clip_frame: int, names) -> np.ndarray | None:
     """(n,) the confidence of each joint of ``names`` at a clip frame: the detector's relative
     one for a marker still where Detect Joints put it, 1 for one the user moved or clicked; None
     when no joint at this frame was detected."""
-    record = detected_at(clip, clip_frame)
-    if not record:
+    if not detected_at(clip, clip_frame):
         return None
-    width, height = int(clip.size[0]), int(clip.size[1])
+    states = detected_states(clip, clip_frame)
     out = np.ones(len(names))
     for j, name in enumerate(names):
-        entry = record.get(name)
-        track = clip.tracking.tracks.get(name)
-        marker = None if track is None else track.markers.find_frame(clip_frame, exact=True)
-        if entry is None or marker is None:
-            continue
-        moved = np.hypot((marker.co[0] - entry[0]) * width, (marker.co[1] - entry[1]) * height)
-        if moved <= MOVED_PX:
-            out[j] = entry[3]
+        if name in states and not states[name][1]:
+            out[j] = states[name][0]
     return out

@@ -5,6 +5,8 @@ a marker the user moved is listed as moved (full confidence)."""
 
 import bpy
 
+from ...core.errors import InputError
+from ..overlay import confidence_labels
 from ..video.markers import clip_from_context
 from . import bridge
 from .operators import alternative_hint, guidance, target_hint
@@ -60,17 +62,17 @@ class POSE_FROM_VIDEO_PT_image(bpy.types.Panel):
 
 def _draw_confidences(layout, clip, frame: int) -> None:
     """A box listing the detected joints at the frame: confidence in %, or "moved"."""
-    detected = bridge.detected_at(clip, frame)
-    if not detected:
+    try:
+        labels = confidence_labels(clip, frame)
+    except InputError as e:
+        layout.label(text=str(e), icon="ERROR")
         return
-    names = tuple(n for n in bridge.CLICK_ORDER if n in detected)
-    confidences = bridge.joint_confidences(clip, frame, names)
+    if not labels:
+        return
     box = layout.box()
-    box.label(text="Detected (confidence of the best joint = 100%)", icon="VIEWZOOM")
+    box.label(text="Detected (best joint = 100%)", icon="VIEWZOOM")
     grid = box.grid_flow(columns=2, even_columns=True)
-    for name, c in zip(names, confidences, strict=True):
-        moved = c == 1.0 and detected[name][3] < 1.0
-        text = "moved" if moved else f"{100 * detected[name][3]:.0f}%"
+    for name, text, _ in labels:
         grid.label(text=f"{name.replace('_', ' ')}: {text}")
 
 

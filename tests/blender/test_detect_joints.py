@@ -102,6 +102,7 @@ def test_detect_drag_and_pose_from_image_runs_the_robust_fit(mannequin, empty_sc
     from pose_from_video import armature
     from pose_from_video.image import bridge
     from pose_from_video.image.operators import image_kb
+    from pose_from_video.overlay import confidence_labels
 
     clip = _load(mannequin.first_frame, empty_scene)
     assert bpy.ops.pose_from_video.detect_joints() == {"FINISHED"}
@@ -124,6 +125,13 @@ def test_detect_drag_and_pose_from_image_runs_the_robust_fit(mannequin, empty_sc
     points, names = bridge.image_points(clip, 1)
     conf = bridge.joint_confidences(clip, 1, names)
     record = bridge.detected_at(clip, 1)
+    # the overlay's labels: "moved" for the dragged markers, the others' relative confidence
+    labels = {name: (text, p) for name, text, p in confidence_labels(clip, 1)}
+    assert sorted(labels) == sorted(detected)
+    for name, (text, p) in labels.items():
+        assert text == ("moved" if name in wrong else f"{100 * record[name][3]:.0f}%")
+        want = truth[CANONICAL_JOINTS.index(name)] if name in wrong else detected[name]
+        np.testing.assert_allclose(p, want, atol=1e-3)
     for name, c in zip(names, conf, strict=True):
         assert c == (1.0 if name in wrong else pytest.approx(record[name][3]))
     assert bpy.ops.pose_from_video.pose_from_image() == {"FINISHED"}
