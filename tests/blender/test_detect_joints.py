@@ -97,6 +97,7 @@ def test_detect_drag_and_pose_from_image_runs_the_robust_fit(mannequin, empty_sc
     import bpy
 
     from core.body.canonical import CANONICAL_JOINTS
+    from core.evaluation.corruption import baseline_pose
     from core.evaluation.metrics import rec_err
     from core.solve.robust_image import solve_image_robust
     from pose_from_video import armature
@@ -140,12 +141,24 @@ def test_detect_drag_and_pose_from_image_runs_the_robust_fit(mannequin, empty_sc
     # the keyed pose is the robust fit of these joints with these confidences
     expected = solve_image_robust(image_kb(bpy.context), points, names, conf)
     np.testing.assert_allclose(got - got[0], expected.positions - expected.positions[0], atol=2e-3)
-    error = rec_err(
-        (got - got[0])[None],
-        mannequin.skeleton_positions[0][None] - mannequin.skeleton_positions[0][0],
-    )[0]
-    print(f"rec_err detected + {len(wrong)} dragged: {error:.3f}")
-    assert error < 0.5
+    true3d = mannequin.skeleton_positions[0] - mannequin.skeleton_positions[0][0]
+    error = rec_err((got - got[0])[None], true3d[None])[0]
+    # for scale, on this one held-out frame: the same fit of all 14 joints at the truth, and the
+    # naive baseline (the mean of the 64 nearest knowledge-base poses of the dragged joints)
+    h = clip.size[1]
+    clicked = np.column_stack([truth[:, 0], h - truth[:, 1]])[
+        [CANONICAL_JOINTS.index(n) for n in names]
+    ]
+    knowledge = image_kb(bpy.context)
+    all_clicked = solve_image_robust(knowledge, clicked, names).positions
+    f14 = knowledge.feature_joints["F14"]
+    base = baseline_pose(knowledge, points[[names.index(n) for n in f14]], f14)
+    others = [rec_err((x - x[0])[None], true3d[None])[0] for x in (all_clicked, base)]
+    print(
+        f"rec_err: detected + {len(wrong)} dragged {error:.3f}, all 14 at the truth "
+        f"{others[0]:.3f}, baseline (mean of 64 nearest) {others[1]:.3f}"
+    )
+    assert error < 0.5  # measured 0.419 (py3.13); the all-14 fit 0.262, the baseline 0.383
 
 
 @pytest.mark.parametrize("kind", ["grey", "tiny", "unreadable", "no person"])
