@@ -1,12 +1,12 @@
 """Bounds on everything that comes in from outside: one set of checks shared by every reader.
 
 Numbers, sizes, nesting, paths and geometry are checked at the boundary of each format (tracks,
-markers, OpenPose, BVH, ASF/AMC, DeepMimic, the command line) with these functions, so a hostile
-or broken input stops there with one line instead of a traceback, a runaway allocation or a
-nonsense result far downstream. Each check returns what it accepts (a float, an int, an array, a
-``Path``) or raises ``InputError`` whose message names ``what`` (the file and the field, e.g.
-``"walk.json: 'fps'"``), states the range and shows what arrived; a huge integer is shown by its
-number of digits, a long text cut short.
+markers, OpenPose, COCO keypoints, BlazePose landmarks, BVH, ASF/AMC, DeepMimic, the command
+line) with these functions, so a hostile or broken input stops there with one line instead of a
+traceback, a runaway allocation or a nonsense result far downstream. Each check returns what it
+accepts (a float, an int, an array, a ``Path``) or raises ``InputError`` whose message names
+``what`` (the file and the field, e.g. ``"walk.json: 'fps'"``), states the range and shows what
+arrived; a huge integer is shown by its number of digits, a long text cut short.
 
 Integers are compared with their bounds as Python integers, before any conversion to float, so
 an integer of hundreds of digits is refused here instead of overflowing later.
