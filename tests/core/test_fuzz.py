@@ -42,6 +42,7 @@ from core.cli import main
 from core.errors import InputError
 from core.formats.blazepose import read_blazepose
 from core.formats.coco import read_coco_keypoints
+from core.formats.keypoint_files import read_keypoint_file
 from core.formats.markers import read_markers
 from core.formats.openpose import read_openpose
 from core.formats.tracks import Tracks, read_tracks
@@ -260,6 +261,21 @@ def run_blazepose(fz: Fuzz, case):
     return (lambda: tracks_problem(read_blazepose(path, size))), (path.name,)
 
 
+def run_any_keypoints(fz: Fuzz, case):
+    """Any keypoint file, its kind told by content (``read_keypoint_file``, as the Blender
+    import): a COCO, BlazePose or tracks file, mutated."""
+    _, mode, jm, tm, _ = case
+    base = (fz.coco, fz.blazepose, fz.tracks)[jm[0][1] % 3]
+    body = (
+        mutate_text(to_json_text(base), tm)
+        if mode == "text"
+        else to_json_text(mutate_json(base, jm))
+    )
+    path = fz.write("detections.json", body)
+    size = _hostile_size(case)
+    return (lambda: tracks_problem(read_keypoint_file(path, size))), (path.name,)
+
+
 def run_deepmimic(fz: Fuzz, case):
     path = fz.write("walk.txt", _json_body(fz, case))
     return (lambda: clip_problem(load_clip(path, presets=fz.presets))), (path.name,)
@@ -410,6 +426,7 @@ FORMATS = {
     "OpenPose": (_case("openpose", JSON_MODES), run_openpose),
     "COCO keypoints": (_case("coco", JSON_MODES), run_coco),
     "BlazePose": (_case("blazepose", JSON_MODES + ["csv", "csv"]), run_blazepose),
+    "any keypoints": (_case("coco", JSON_MODES), run_any_keypoints),
     "DeepMimic": (_case("deepmimic", JSON_MODES), run_deepmimic),
     "BVH": (_case("bvh", ["text"]), run_bvh),
     "ASF/AMC": (_case("amc", ["amc"] * 3 + ["asf"]), run_asf_amc),
