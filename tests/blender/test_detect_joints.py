@@ -217,3 +217,29 @@ def test_add_joint_markers_from_the_detector_on_a_videos_first_frame(mannequin, 
     # without the option: the T-pose layout as before
     assert bpy.ops.pose_from_video.add_markers() == {"FINISHED"}
     assert len(clip.tracking.tracks) == 19
+
+
+def test_add_joint_markers_from_the_detector_on_a_movie(mannequin, tmp_path, empty_scene):
+    """The same on a movie file (MJPG AVI of the rendered frame, then two other frames): the
+    markers land where the detector finds the person on the movie's first frame."""
+    import bpy
+    import cv2
+
+    from core.detect.joints import detect_canonical
+    from core.tracking.frames import read_frames
+
+    image = cv2.imread(str(mannequin.frame_path(0)))
+    path = tmp_path / "walk.avi"
+    h, w = image.shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (w, h))
+    for frame in (image, np.zeros_like(image), np.zeros_like(image)):
+        writer.write(frame)
+    writer.release()
+    clip = _load(path, empty_scene)
+    assert clip.source == "MOVIE" and clip.frame_duration == 3
+    empty_scene.pose_from_video.marker_set = "F14"
+    assert bpy.ops.pose_from_video.add_markers(detect=True) == {"FINISHED"}
+    found = detect_canonical(next(read_frames(path, 0, 1)))  # the decoded first frame
+    got = _markers(clip)
+    for name, p in zip(found.joint_names, found.positions, strict=True):
+        np.testing.assert_allclose(got[name], p, atol=1e-3)
