@@ -81,13 +81,19 @@ def place_joint(
 
 def adopt_marker(clip: bpy.types.MovieClip, track: bpy.types.MovieTrackingTrack, name: str, frame):
     """Give a freshly added track (Blender's ``clip.add_marker``) the joint ``name``: renamed, or
-    its marker moved into the joint's existing track and the fresh track removed."""
+    its marker moved into the joint's existing track and the fresh track deleted.
+
+    Tracks have no RNA ``remove``: the fresh track is deleted by Blender's own operator, so this
+    runs in a Clip Editor context (the Click Joints modal's)."""
     tracks = clip.tracking.tracks
     if name not in tracks:
         track.name = name
         return track
     co = tuple(track.markers.find_frame(frame).co)
-    tracks.remove(track)
+    for other in tracks:
+        other.select = False
+    track.select = True
+    bpy.ops.clip.delete_track(confirm=False)
     place_joint(clip, name, frame, co)
     return tracks[name]
 
