@@ -227,6 +227,34 @@ class OnlineLazyNeighbourhoodGraph:
         self._tails = np.full(1, np.inf)  # their ring sums without the oldest entry; inf last
         self._penalties = np.zeros(self.window - 1)  # last Z-1 frame penalties, 0 before reset
 
+    def state(self) -> dict[str, np.ndarray]:
+        """The graph's memory of the last frame pushed (its nodes, their windowed costs and the
+        recent start penalties), copied: :meth:`restore` takes it back, e.g. to run a stretch of
+        frames again (``select_windows``). About K x (window + 3) numbers."""
+        return {
+            "poses": self._prev_poses.copy(),
+            "slots": self._prev_slots.copy(),
+            "rings": self._rings.copy(),
+            "tails": self._tails.copy(),
+            "penalties": self._penalties.copy(),
+        }
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        """Go back to a :meth:`state` of this graph: the next frame continues from there."""
+        self._group_of_pose[self._prev_poses] = -1
+        self._node_of_slot[self._prev_slots] = -1
+        poses, slots = state["poses"].astype(np.int64), state["slots"].astype(np.int64)
+        k = len(poses)
+        if len(self._node_of_slot) < (k + 1) * self._stride:
+            self._node_of_slot = np.full((k + 1) * self._stride, -1, dtype=np.int32)
+        nodes = np.arange(k)
+        self._group_of_pose[poses] = nodes  # the same writes as _remember: the same groups
+        self._node_of_slot[slots] = nodes
+        self._prev_poses, self._prev_slots = poses, slots
+        self._rings = np.array(state["rings"], dtype=np.float64)
+        self._tails = np.array(state["tails"], dtype=np.float64)
+        self._penalties = np.array(state["penalties"], dtype=np.float64)
+
     def _gap(self, k: int) -> Selection:
         self.reset()
         return _no_selection(min(self.k_hat, k))
@@ -423,57 +451,135 @@ def select_neighbours(
     poses = np.asarray(neighbours.poses)
     if poses.ndim != 2 or not poses.shape[0]:
         raise InputError(f"expected neighbour poses of shape (n_frames, K), got {poses.shape}")
+    m = len(poses)
+    windows = select_windows(
+        kb,
+        lambda a, b: _slice(neighbours, a, b),
+        m,
+        m,
+        window=window,
+        k_hat=k_hat,
+        max_step=max_step,
+        penalty_quantile=penalty_quantile,
+        penalty=penalty,
+        two_way=two_way,
+        progress=progress,
+    )
+    return _concatenate([sel for _, sel in windows])
+
+
+def _slice(neighbours, a: int, b: int):
+    """Frames [a, b) of neighbours (anything with poses, cameras, distances, valid)."""
+    return _Frames(
+        np.asarray(neighbours.poses[a:b]),
+        np.asarray(neighbours.cameras[a:b]),
+        np.asarray(neighbours.distances[a:b]),
+        np.asarray(neighbours.valid[a:b], dtype=bool),
+    )
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """Frames of retrieved neighbours: poses, cameras, distances (n, K), valid (n,)."""
+
+    poses: np.ndarray
+    cameras: np.ndarray
+    distances: np.ndarray
+    valid: np.ndarray
+
+    def frame(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frame i's poses, cameras, distances (K,); all -1 / inf for a frame without any."""
+        if self.valid[i]:
+            return self.poses[i], self.cameras[i], self.distances[i]
+        k = self.poses.shape[1]
+        return np.full(k, -1, dtype=np.int64), np.full(k, -1, dtype=np.int64), np.full(k, np.inf)
+
+
+def select_windows(
+    kb: KnowledgeBase,
+    frames_of,
+    n_frames: int,
+    window_frames: int,
+    window: int = 8,
+    k_hat: int = 256,
+    max_step: int = 2,
+    penalty_quantile: float = 0.9,
+    penalty: float | None = None,
+    two_way: bool = False,
+    progress=None,
+    keep=None,
+):
+    """:func:`select_neighbours` over a clip of ``n_frames``, a window of ``window_frames``
+    frames at a time: yields (first frame, Selection of that window), in order.
+
+    ``frames_of(a, b)`` gives the retrieved neighbours of frames [a, b) (poses, cameras,
+    distances (b - a, K), valid (b - a,)), e.g. a kNN query of those frames, so that no more than
+    one window of them is held at once. The graph carries its paths across the windows, so the
+    selection is the same as over the whole clip at once. With ``two_way`` the backward graph
+    runs first, from the clip's end, keeping its state at each window's end in ``keep`` (a dict
+    by default; a store on disk for long clips: ``keep[i] = state``, ``keep[i]``); then each
+    window is asked for again, the forward graph continues through it and the backward graph,
+    restored to the window's end, runs through it once more. ``progress`` as for
+    :func:`select_neighbours`.
+    """
     settings = (window, k_hat, max_step, penalty_quantile, penalty)
     graph = OnlineLazyNeighbourhoodGraph(kb, *settings)
-    invalid = np.full(poses.shape[1], -1, dtype=np.int64)
-    gap = np.full(len(invalid), np.inf)
-
-    def frame(t: int):
-        if neighbours.valid[t]:
-            return poses[t], neighbours.cameras[t], neighbours.distances[t]
-        return invalid, invalid, gap
-
-    m = len(poses)
+    starts = list(range(0, n_frames, window_frames))
     passes = 2 if two_way else 1
 
     def tick(done: int) -> None:  # done: frames through all passes so far
-        if progress is not None and (done % 64 == 0 or done == passes * m):
-            progress(done / (passes * m))
+        if progress is not None and (done % 64 == 0 or done == passes * n_frames):
+            progress(done / (passes * n_frames))
 
     if not two_way:
-        out = []
-        for t in range(m):
-            out.append(graph.push(*frame(t)))
-            tick(t + 1)
-        return _concatenate(out)
+        for a in starts:
+            nb = frames_of(a, min(a + window_frames, n_frames))
+            out = []
+            for i in range(len(nb.valid)):
+                out.append(graph.push(*_Frames.frame(nb, i)))
+                tick(a + i + 1)
+            yield a, _concatenate(out)
+        return
     back = OnlineLazyNeighbourhoodGraph(kb, *settings, reverse=True)
-    return _two_way_selection(graph, back, frame, np.asarray(neighbours.valid), k_hat, tick)
+    keep = {} if keep is None else keep
+    done = 0
+    behind = None
+    for w in reversed(range(len(starts))):  # the backward pass, from the clip's end
+        a, b = starts[w], min(starts[w] + window_frames, n_frames)
+        keep[w] = back.state()
+        nb = frames_of(a, b)
+        behind = []
+        for i in reversed(range(b - a)):
+            behind.append(back.path_costs(*_Frames.frame(nb, i)))
+            done += 1
+            tick(done)
+        behind.reverse()
+    for w, a in enumerate(starts):
+        b = min(a + window_frames, n_frames)
+        nb = frames_of(a, b) if w else nb  # window 0 is the backward pass's last
+        ahead = []
+        for i in range(b - a):
+            ahead.append(graph.path_costs(*_Frames.frame(nb, i)))
+            tick(n_frames + a + i + 1)
+        if w:
+            back.restore(keep[w])
+            behind = [back.path_costs(*_Frames.frame(nb, i)) for i in reversed(range(b - a))]
+            behind.reverse()
+        yield a, _two_way_window(nb, ahead, behind, k_hat)
 
 
-def _two_way_selection(graph, back, frame, valid: np.ndarray, k_hat: int, tick) -> Selection:
-    """``select_neighbours`` with ``two_way``: each node scored by its best path back (``graph``
-    fed the frames forwards) and ahead (``back``, fed them backwards).
-
-    frame(t) gives frame t's poses, cameras and distances (K,); valid (M,); tick(done) reports
-    the frames done through both passes.
-    """
-    m = len(valid)
-    ahead, behind = [], []
-    for t in range(m):
-        ahead.append(graph.path_costs(*frame(t)))
-        tick(t + 1)
-    for t in reversed(range(m)):
-        behind.append(back.path_costs(*frame(t)))
-        tick(2 * m - t)
-    behind.reverse()
+def _two_way_window(nb, ahead: list, behind: list, k_hat: int) -> Selection:
+    """The two-way selection of a window of frames: each node scored by its best path back
+    (``ahead``: the forward graph's costs, (K,) per frame) and ahead (``behind``: the backward
+    graph's) through it, G = ahead + behind - d."""
     out = []
-    for t in range(m):
-        p, c, d = (np.asarray(a) for a in frame(t))
-        if not valid[t]:
+    for i in range(len(nb.valid)):
+        p, c, d = (np.asarray(x) for x in _Frames.frame(nb, i))
+        if not nb.valid[i]:
             out.append(_no_selection(min(k_hat, len(p))))
             continue
         d = d.astype(np.float64)
         out.append(
-            _select(p.astype(np.int64), c.astype(np.int64), d, ahead[t] + behind[t] - d, k_hat)
+            _select(p.astype(np.int64), c.astype(np.int64), d, ahead[i] + behind[i] - d, k_hat)
         )
     return _concatenate(out)

@@ -22,6 +22,7 @@ from ..formats.tracks import Tracks
 from ..knowledge.knowledge_base import KnowledgeBase
 from .config import SolverConfig
 from .neighbours import WeightedNeighbours, aligned_positions
+from .windows import WindowedNeighbours
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,38 +80,67 @@ def vote_views(
     -------
     azimuth, elevation : (M,) degrees.
     """
-    m = len(neighbour_cameras)
-    if not np.any(valid):
-        raise InputError("expected at least one frame with retrieved neighbours, got none")
-    az_grid, el_grid, az_hist, el_hist = _view_votes(cameras_deg, neighbour_cameras, weights)
-    # Spread each vote to the neighbouring bins a little so peaks between bins are found.
-    az_soft = az_hist + 0.5 * (np.roll(az_hist, 1, axis=1) + np.roll(az_hist, -1, axis=1))
-    azimuth = np.full(m, np.nan)
-    prev: list[float] = []
-    for t in np.flatnonzero(valid):
-        order = np.argsort(-az_soft[t])[:n_peaks]
-        cand = az_grid[order]
-        score = az_soft[t, order] / max(az_soft[t, order[0]], 1e-12)
-        if prev:
-            # Temporal coherence: candidates close to the last choices are preferred.
-            ref = np.degrees(
-                np.arctan2(np.mean(np.sin(np.radians(prev))), np.mean(np.cos(np.radians(prev))))
-            )
-            score = score * np.exp(-((_wrap180(cand - ref) / 30.0) ** 2))
-        azimuth[t] = _refine_peak(az_grid, az_soft[t], order[int(np.argmax(score))])
-        prev = (prev + [azimuth[t]])[-2:]
-    azimuth = _fill_gaps_circular(azimuth)
-    azimuth = _circular_smooth_deg(_unwrap_deg(azimuth), sigma_frames)
-    azimuth = np.where(azimuth >= 360.0, azimuth - 360.0, azimuth)
-    if static_elevation:
-        # The peak of the clip's elevation votes, refined between bins (a weighted mean would be
-        # pulled towards the middle of the grid by the spread of the votes).
-        total = el_hist[valid].sum(axis=0)
-        elevation = np.full(m, _refine_peak_linear(el_grid, total))
-    else:
-        el = np.where(valid, (el_hist * el_grid).sum(1) / np.maximum(el_hist.sum(1), 1e-12), np.nan)
-        elevation = gaussian_filter1d(_fill_gaps_linear(el), sigma_frames, mode="nearest")
-    return azimuth, elevation
+    votes = ViewVotes(cameras_deg, n_peaks)
+    votes.add(neighbour_cameras, weights, valid)
+    return votes.views(sigma_frames, static_elevation)
+
+
+class ViewVotes:
+    """The neighbours' votes for the view, taken a window of frames at a time (:meth:`add`, in
+    order), and the per-frame view they give (:meth:`views`): the strongest peaks of each
+    frame's azimuth histogram are candidates, temporal coherence with the last two choices picks
+    one; the elevation is the peak of the clip's votes (a static camera) or smoothed per frame.
+    Per frame only the chosen azimuth (and, for a moving elevation, its mean) is kept."""
+
+    def __init__(self, cameras_deg: np.ndarray, n_peaks: int = 3) -> None:
+        self.cameras_deg, self.n_peaks = np.asarray(cameras_deg), n_peaks
+        self.el_grid = np.unique(self.cameras_deg[:, 1])
+        self.el_total = np.zeros(len(self.el_grid))
+        self._azimuth, self._elevation, self._valid = [], [], []
+        self._prev: list[float] = []
+
+    def add(self, neighbour_cameras: np.ndarray, weights: np.ndarray, valid: np.ndarray) -> None:
+        """The next frames' votes: neighbour_cameras, weights (n, K), valid (n,)."""
+        az_grid, el_grid, az_hist, el_hist = _view_votes(
+            self.cameras_deg, neighbour_cameras, weights
+        )
+        # Spread each vote to the neighbouring bins a little so peaks between bins are found.
+        az_soft = az_hist + 0.5 * (np.roll(az_hist, 1, axis=1) + np.roll(az_hist, -1, axis=1))
+        azimuth = np.full(len(neighbour_cameras), np.nan)
+        for t in np.flatnonzero(valid):
+            order = np.argsort(-az_soft[t])[: self.n_peaks]
+            cand = az_grid[order]
+            score = az_soft[t, order] / max(az_soft[t, order[0]], 1e-12)
+            if self._prev:
+                # Temporal coherence: candidates close to the last choices are preferred.
+                prev = np.radians(self._prev)
+                ref = np.degrees(np.arctan2(np.mean(np.sin(prev)), np.mean(np.cos(prev))))
+                score = score * np.exp(-((_wrap180(cand - ref) / 30.0) ** 2))
+            azimuth[t] = _refine_peak(az_grid, az_soft[t], order[int(np.argmax(score))])
+            self._prev = (self._prev + [azimuth[t]])[-2:]
+        self._azimuth.append(azimuth)
+        self._valid.append(np.asarray(valid, dtype=bool))
+        self.el_total = self.el_total + el_hist[valid].sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            el = (el_hist * el_grid).sum(1) / np.maximum(el_hist.sum(1), 1e-12)
+        self._elevation.append(np.where(valid, el, np.nan))
+
+    def views(self, sigma_frames: float = 2.0, static_elevation: bool = True):
+        """Azimuth and elevation (M,) degrees of every frame added; gaps interpolated."""
+        valid = np.concatenate(self._valid)
+        if not np.any(valid):
+            raise InputError("expected at least one frame with retrieved neighbours, got none")
+        azimuth = _fill_gaps_circular(np.concatenate(self._azimuth))
+        azimuth = _circular_smooth_deg(_unwrap_deg(azimuth), sigma_frames)
+        azimuth = np.where(azimuth >= 360.0, azimuth - 360.0, azimuth)
+        if static_elevation:
+            # The peak of the clip's elevation votes, refined between bins (a weighted mean
+            # would be pulled towards the middle of the grid by the spread of the votes).
+            elevation = np.full(len(valid), _refine_peak_linear(self.el_grid, self.el_total))
+        else:
+            el = np.concatenate(self._elevation)
+            elevation = gaussian_filter1d(_fill_gaps_linear(el), sigma_frames, mode="nearest")
+        return azimuth, elevation
 
 
 def _view_votes(cameras_deg: np.ndarray, neighbour_cameras: np.ndarray, weights: np.ndarray):
@@ -226,29 +256,39 @@ def fit_scale_and_root(
 
 
 def estimate_camera(
-    kb: KnowledgeBase, tracks: Tracks, neighbours: WeightedNeighbours, config: SolverConfig
+    kb: KnowledgeBase,
+    tracks: Tracks,
+    neighbours: "WeightedNeighbours | WindowedNeighbours",
+    config: SolverConfig,
 ) -> VideoCamera:
-    """The camera of a video: view direction by the neighbours' votes (:func:`vote_views`), then
+    """The camera of a video: view direction by the neighbours' votes (:class:`ViewVotes`), then
     scale and root image position from the tracks against the neighbours' weighted mean pose
-    (:func:`fit_scale_and_root`); frames without neighbours keep the last mean pose."""
-    nb = neighbours
-    az, el = vote_views(
-        kb.cameras, nb.cameras, nb.weights, nb.valid, sigma_frames=config.camera_sigma
-    )
+    (:func:`fit_scale_and_root`); frames without neighbours keep the last mean pose.
+
+    neighbours: a WeightedNeighbours (M, K) or a ``windows.WindowedNeighbours``, read a window
+    at a time (twice: the votes, then the mean poses in the voted view).
+    """
     if not set(tracks.joint_names) <= set(kb.joint_names):
         raise InputError(f"expected canonical joint names, got {list(tracks.joint_names)}")
+    windows = neighbours.windows if hasattr(neighbours, "windows") else lambda: [(0, neighbours)]
+    votes = ViewVotes(kb.cameras)
+    for _, nb in windows():
+        votes.add(nb.cameras, nb.weights, nb.valid)
+    az, el = votes.views(sigma_frames=config.camera_sigma)
     fidx = kb.joint_indices(tracks.joint_names)
-    model = np.zeros((len(nb), len(fidx), 3))
+    model = np.zeros((len(az), len(fidx), 3))
     last = None
-    for t in range(len(nb)):
-        if nb.valid[t]:
-            pos = aligned_positions(kb, nb.poses[t], nb.cameras[t], az[t])
-            w = nb.weights[t] + 1e-6
-            model[t] = np.einsum("k,kjd->jd", w / w.sum(), pos[:, fidx])
-            last = model[t]
-        elif last is not None:
-            model[t] = last
-    first = int(np.flatnonzero(nb.valid)[0])
+    for a, nb in windows():
+        for i in range(len(nb)):
+            t = a + i
+            if nb.valid[i]:
+                pos = aligned_positions(kb, nb.poses[i], nb.cameras[i], az[t])
+                w = nb.weights[i] + 1e-6
+                model[t] = np.einsum("k,kjd->jd", w / w.sum(), pos[:, fidx])
+                last = model[t]
+            elif last is not None:
+                model[t] = last
+    first = int(np.flatnonzero(neighbours.valid)[0])
     model[:first] = model[first]
     scale, root = fit_scale_and_root(tracks.image_up(), model, az, el, scale=config.scale)
     return VideoCamera(az, el, scale, root)

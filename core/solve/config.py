@@ -67,6 +67,9 @@ class SolverConfig:
     # Neighbours whose body tilt (the root's up axis from vertical) is far from the previous
     # result's lose weight, exp(-(difference / tilt_gate_deg)^2); None: no gate (the seed).
     tilt_gate_deg: float | None = None
+    # Frames retrieved and kept at a time (core/solve/windows.py): memory is bounded by this, not
+    # by the clip's length (about 0.2 MiB per frame of it at k = 4096); the result is the same.
+    stream_frames: int = 256
 
     def with_k(self, k: int | None) -> "SolverConfig":
         """These settings retrieving ``k`` poses per frame (and keeping at most k); None: as is."""
@@ -102,6 +105,7 @@ VIDEO_SOLVER_SCHEMA = Table(
         "camera_sigma": NON_NEGATIVE,
         "kernel_neighbours": COUNT,
         "tilt_gate_deg": Value("a number > 0 (degrees)", POSITIVE.accepts),
+        "stream_frames": COUNT,
     },
     required=("weights",),
 )

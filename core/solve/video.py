@@ -34,9 +34,9 @@ from .neighbours import (
     checked_neighbours,
     heading_quat,
     neighbour_accelerations,
-    retrieve,
 )
 from .result import SolveResult
+from .windows import WindowedNeighbours, retrieve_windows, window_store
 
 _CAMERA_SIGMAS = FrameProblem.camera_sigmas  # root offset, heading, log-scale refinement
 _KNOWN_SCALE_SIGMAS = (_CAMERA_SIGMAS[0], _CAMERA_SIGMAS[1], 1e-4)
@@ -52,20 +52,31 @@ def solve_motion(
 ) -> SolveResult:
     """Reconstruct a full-body motion from 2D tracks.
 
+    The clip is retrieved and fitted ``config.stream_frames`` frames at a time
+    (``windows.retrieve_windows``): the memory is bounded by that window, not by the clip's
+    length, and the result is the same as in one window.
     progress: optional callable(fraction, message), called during retrieval (the first fifth:
-    every 256 frames of kNN and 64 of OLNG) and every few solved frames; raising from it (e.g.
+    every 64 frames of each pass) and every few solved frames; raising from it (e.g.
     KeyboardInterrupt) cancels the solve with nothing half-made.
     neighbours: optional neighbours to solve from instead of retrieving, shaped like
     :func:`~core.solve.neighbours.retrieve`'s result (e.g. another retrieval, or an oracle in a
     benchmark).
     """
     config = config or load_solver_config("ch5")
+    with window_store(tracks.n_frames, config.stream_frames) as store:
+        return _solve_motion(kb, tracks, config, progress, neighbours, store)
+
+
+def _solve_motion(kb, tracks, config, progress, neighbours, store) -> SolveResult:
     t0 = time.perf_counter()
     if neighbours is None:
-        neighbours = retrieve(kb, tracks, config, progress=_retrieval_progress(progress))
+        neighbours = retrieve_windows(
+            kb, tracks, config, store, progress=_retrieval_progress(progress)
+        )
     else:
         check_tracks(kb, tracks)
         neighbours = checked_neighbours(kb, tracks.n_frames, neighbours)
+        neighbours = WindowedNeighbours.of(neighbours, config.stream_frames, store)
     t1 = time.perf_counter()
     cam = estimate_camera(kb, tracks, neighbours, config)
     known = known_poses_from_tracks(kb, tracks)
@@ -76,8 +87,10 @@ def solve_motion(
     _solve_frames(fit, _frames_progress(progress))
     fitted = neighbours.valid | _known_mask(known, len(neighbours))
     rot, pos = _blend_gaps(kb, fit.rotations, fit.positions, fitted)
+    residual = fit.residual_px
+    del fit, neighbours  # the result's arrays replace them
     t3 = time.perf_counter()
-    result = _assemble(kb, tracks, config, fit.camera, rot, pos, fit.residual_px)
+    result = _assemble(kb, tracks, config, cam, rot, pos, residual)
     if known is not None:
         world, world_rot, root = to_user_world(
             result.positions, result.rotations, result.root_trajectory, known
@@ -119,16 +132,17 @@ def _known_mask(known: KnownPoses | None, m: int) -> np.ndarray:
 class _FrameFit:
     """The frame-by-frame fit of one clip of M frames: what it reads and the arrays it fills.
 
-    camera is refined in place, frame by frame (heading, root offset, scale); points (M, n, 2)
-    are the tracks in image (right, up) pixels, feature_idx (n,) their joints in the knowledge
-    base; keyframes the frames whose points are verified. Filled: rotations (M, J, 4) and
-    positions (M, J, 3) root-relative in the view frame, residual_px (M,).
+    camera is refined in place, frame by frame (heading, root offset, scale); neighbours are
+    read a window at a time; points (M, n, 2) are the tracks in image (right, up) pixels,
+    feature_idx (n,) their joints in the knowledge base; keyframes the frames whose points are
+    verified. Filled: rotations (M, J, 4) and positions (M, J, 3) root-relative in the view
+    frame, residual_px (M,).
     """
 
     kb: KnowledgeBase
     config: SolverConfig
     camera: VideoCamera
-    neighbours: WeightedNeighbours
+    neighbours: WindowedNeighbours
     known: KnownPoses | None
     points: np.ndarray
     feature_idx: np.ndarray
@@ -145,7 +159,7 @@ class _FrameFit:
         tracks: Tracks,
         config: SolverConfig,
         camera: VideoCamera,
-        neighbours: WeightedNeighbours,
+        neighbours: WindowedNeighbours,
         known: KnownPoses | None,
     ) -> "_FrameFit":
         m, j = tracks.n_frames, len(kb.joint_names)
@@ -166,20 +180,29 @@ class _FrameFit:
 
 
 def _solve_frames(fit: _FrameFit, progress=None) -> None:
-    """Solve every frame in order (each starts from the two before it); frames of known poses
-    take the known pose. progress: optional callable(fraction, message) every 10 frames."""
+    """Solve every frame in order (each starts from the two before it), a window of neighbours
+    at a time; frames of known poses take the known pose. progress: optional
+    callable(fraction, message) every 10 frames."""
     m = len(fit.points)
     known_at = {} if fit.known is None else {int(t): i for i, t in enumerate(fit.known.frames)}
-    last_valid = None
-    for t in range(m):
-        if t in known_at:
-            _take_known(fit, t, known_at[t])
-        else:
-            if fit.neighbours.valid[t]:
-                last_valid = t
-            _fit_frame(fit, t, *_frame_neighbours(fit, t, last_valid))
-        if progress is not None and (t % 10 == 0 or t == m - 1):
-            progress((t + 1) / m, f"frame {t + 1}/{m}")
+    first = fit.neighbours.first_valid
+    last_valid = (
+        int(np.flatnonzero(fit.neighbours.valid)[0]),
+        first.poses[0],
+        first.cameras[0],
+        first.weights[0],
+    )
+    for a, nb in fit.neighbours.windows():
+        for i in range(len(nb)):
+            t = a + i
+            if t in known_at:
+                _take_known(fit, t, known_at[t])
+            else:
+                if nb.valid[i]:
+                    last_valid = (t, nb.poses[i], nb.cameras[i], nb.weights[i])
+                _fit_frame(fit, t, *_frame_neighbours(fit.kb, t, last_valid))
+            if progress is not None and (t % 10 == 0 or t == m - 1):
+                progress((t + 1) / m, f"frame {t + 1}/{m}")
 
 
 def _take_known(fit: _FrameFit, t: int, i: int) -> None:
@@ -192,15 +215,14 @@ def _take_known(fit: _FrameFit, t: int, i: int) -> None:
     )
 
 
-def _frame_neighbours(fit: _FrameFit, t: int, last_valid: int | None):
-    """Poses, cameras and weights (K,) of frame t; a frame without neighbours plays the last
-    valid frame's (the first valid one's before it) forward in their clips."""
-    nb = fit.neighbours
-    if nb.valid[t]:
-        return nb.poses[t], nb.cameras[t], nb.weights[t]
-    ref = last_valid if last_valid is not None else int(np.flatnonzero(nb.valid)[0])
-    p = advanced_poses(fit.kb, nb.poses[ref], max(t - ref, 0)) if ref < t else nb.poses[ref]
-    return p, nb.cameras[ref], nb.weights[ref]
+def _frame_neighbours(kb: KnowledgeBase, t: int, last_valid: tuple):
+    """Poses, cameras and weights (K,) of frame t from ``last_valid``: (frame, poses, cameras,
+    weights) of frame t itself, of the last frame with neighbours before it, or (before any)
+    of the first one. A frame without neighbours plays that frame's forward in their clips."""
+    ref, p, c, w = last_valid
+    if ref < t:
+        p = advanced_poses(kb, p, t - ref)
+    return p, c, w
 
 
 def _fit_frame(fit: _FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.ndarray) -> None:
@@ -336,8 +358,7 @@ def _start(problem: FrameProblem, prev1, prev2, warm_start: str) -> np.ndarray:
 def _blend_gaps(kb, rot: np.ndarray, pos: np.ndarray, valid: np.ndarray):
     """Cross-fade each inner gap (frames without tracks) from the online bridge, which joins the
     frame before the gap smoothly, to an interpolation towards the frame after it, so the motion
-    is continuous at both ends. rot (F, J, 4), pos (F, J, 3)."""
-    rot, pos = np.array(rot), np.array(pos)
+    is continuous at both ends. rot (F, J, 4), pos (F, J, 3), changed in place and returned."""
     bad = np.flatnonzero(~valid)
     if len(bad) == 0:
         return rot, pos
