@@ -90,13 +90,13 @@ class ViewVotes:
     order), and the per-frame view they give (:meth:`views`): the strongest peaks of each
     frame's azimuth histogram are candidates, temporal coherence with the last two choices picks
     one; the elevation is the peak of the clip's votes (a static camera) or smoothed per frame.
-    Per frame only the chosen azimuth (and, for a moving elevation, its mean) is kept."""
+    Per frame only the chosen azimuth, the elevation votes (one per grid elevation) and their
+    mean are kept."""
 
     def __init__(self, cameras_deg: np.ndarray, n_peaks: int = 3) -> None:
         self.cameras_deg, self.n_peaks = np.asarray(cameras_deg), n_peaks
         self.el_grid = np.unique(self.cameras_deg[:, 1])
-        self.el_total = np.zeros(len(self.el_grid))
-        self._azimuth, self._elevation, self._valid = [], [], []
+        self._azimuth, self._elevation, self._valid, self._el_votes = [], [], [], []
         self._prev: list[float] = []
 
     def add(self, neighbour_cameras: np.ndarray, weights: np.ndarray, valid: np.ndarray) -> None:
@@ -120,7 +120,7 @@ class ViewVotes:
             self._prev = (self._prev + [azimuth[t]])[-2:]
         self._azimuth.append(azimuth)
         self._valid.append(np.asarray(valid, dtype=bool))
-        self.el_total = self.el_total + el_hist[valid].sum(axis=0)
+        self._el_votes.append(el_hist[valid])  # (n valid, E): summed once, in views()
         with np.errstate(invalid="ignore", divide="ignore"):
             el = (el_hist * el_grid).sum(1) / np.maximum(el_hist.sum(1), 1e-12)
         self._elevation.append(np.where(valid, el, np.nan))
@@ -136,7 +136,8 @@ class ViewVotes:
         if static_elevation:
             # The peak of the clip's elevation votes, refined between bins (a weighted mean
             # would be pulled towards the middle of the grid by the spread of the votes).
-            elevation = np.full(len(valid), _refine_peak_linear(self.el_grid, self.el_total))
+            total = np.concatenate(self._el_votes).sum(axis=0)
+            elevation = np.full(len(valid), _refine_peak_linear(self.el_grid, total))
         else:
             el = np.concatenate(self._elevation)
             elevation = gaussian_filter1d(_fill_gaps_linear(el), sigma_frames, mode="nearest")
