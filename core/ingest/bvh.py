@@ -27,6 +27,7 @@ _FRAMES_RE = re.compile(r"^\s*frames\s*:\s*(\S*)\s*$", re.IGNORECASE)
 _FRAME_TIME_RE = re.compile(r"^\s*frame\s*time\s*:\s*(\S*)\s*$", re.IGNORECASE)
 MAX_VALUE = checks.MAX_MOCAP_VALUE
 FRAME_TIME_RANGE = (1.0 / checks.FPS_RANGE[1], 1.0 / checks.FPS_RANGE[0])
+_WRITE_FRAMES = 4096  # MOTION lines formatted at a time by write_bvh
 
 
 @dataclass(frozen=True, eq=False)
@@ -628,8 +629,11 @@ def write_bvh(path: str | Path, bvh: BvhFile, precision: int = 6) -> None:
 
     emit(0, 0)
     cols = np.concatenate([np.arange(slices[j].start, slices[j].stop) for j in order])
-    values = bvh.values[:, cols.astype(np.int64)]
+    cols = cols.astype(np.int64)
     out += ["MOTION", f"Frames: {bvh.n_frames}", f"Frame Time: {bvh.frame_time!r}"]
-    row = " ".join([f"%.{int(precision)}f"] * values.shape[1])
-    out += [row % tuple(r) for r in values]
-    Path(path).write_text("\n".join(out) + "\n", encoding="utf-8")
+    row = " ".join([f"%.{int(precision)}f"] * len(cols))
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("\n".join(out) + "\n")
+        for start in range(0, bvh.n_frames, _WRITE_FRAMES):  # a long clip's text never whole
+            values = bvh.values[start : start + _WRITE_FRAMES][:, cols]
+            f.write("".join(row % tuple(r) + "\n" for r in values))

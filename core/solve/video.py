@@ -388,9 +388,10 @@ def _in_view(q: np.ndarray, dazimuth: float, reference: np.ndarray) -> np.ndarra
 
 
 def _assemble(kb, tracks, config, cam, rot, pos, res_px) -> SolveResult:
-    """World motion: heading from the camera azimuth, root path from image motion and scale."""
+    """World motion: heading from the camera azimuth, root path from image motion and scale.
+    rot (F, J, 4) becomes the world rotations (changed in place), pos (F, J, 3)."""
     heading = heading_quat(-cam.azimuth)  # camera fixed at azimuth 0 in the world
-    world_rot = np.array(rot)
+    world_rot = rot
     world_rot[:, 0] = quat.multiply(heading, rot[:, 0])
     world_rot = quat.canonical_hemisphere(world_rot, axis=0)
     root_relative = quat.rotate(heading[:, None, :], pos)
