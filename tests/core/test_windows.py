@@ -1,0 +1,116 @@
+"""A video solve streamed in windows (core/solve/windows.py) gives the one-window result.
+
+The held-out walk (CMU 02_01, 40 frames, tests/core/conftest.py) is solved in windows of 16 or
+7 frames and in one: the OLNG's paths, the camera's votes and the fit's previous frames cross
+the window boundaries, so the positions are the same, bit for bit. The long-clip memory is
+measured by benchmarks/bench_memory.py, not here.
+"""
+
+import tempfile
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from core.formats.tracks import Tracks
+from core.knowledge.olng import select_neighbours, select_windows
+from core.knowledge.retrieval import Retriever, query_tracks
+from core.solve.config import load_solver_config
+from core.solve.neighbours import retrieve
+from core.solve.video import solve_motion
+from core.solve.windows import WindowedNeighbours, WindowStore
+
+PFV = load_solver_config("pfv").with_k(512)
+CH5 = load_solver_config("ch5").with_k(512)
+
+
+def _gappy(tracks: Tracks, frames: slice) -> Tracks:
+    """The tracks with every point of ``frames`` missing (a gap the solver bridges)."""
+    points = np.array(tracks.points)
+    points[frames] = np.nan
+    return replace(tracks, points=points)
+
+
+@pytest.fixture
+def temp_folder(tmp_path, monkeypatch):
+    """The system's temporary folder, for this test: a long clip's windows are kept there."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    return tmp_path
+
+
+@pytest.mark.parametrize("config", [PFV, CH5], ids=["pfv two-way", "ch5 one-way"])
+def test_windows_of_16_frames_give_the_one_window_solve(solver_kb, held_out, temp_folder, config):
+    # a gap across the first window boundary (frames 14-18): the bridge carries over
+    tracks = _gappy(
+        held_out.tracks(35.0, 20.0, rng=np.random.default_rng(0), noise_px=1.0), slice(14, 19)
+    )
+    one = solve_motion(solver_kb, tracks, replace(config, stream_frames=256))
+    windows = solve_motion(solver_kb, tracks, replace(config, stream_frames=16))
+    np.testing.assert_array_equal(windows.positions, one.positions)
+    np.testing.assert_array_equal(windows.rotations, one.rotations)
+    np.testing.assert_array_equal(windows.camera, one.camera)
+    np.testing.assert_array_equal(windows.residual_px, one.residual_px)
+    assert np.isnan(one.residual_px[14:19]).all() and np.isfinite(one.residual_px[:14]).all()
+    # the solve is a real one: close to the truth (measured 4-6 cm), continuous at frame 16
+    err = np.linalg.norm(windows.normalised - held_out.truth, axis=-1).mean()
+    assert err < 0.10
+    step = np.linalg.norm(np.diff(windows.positions, axis=0), axis=-1).max(axis=1)
+    assert step[15] < 3 * np.median(step) + 0.01
+    assert list(temp_folder.iterdir()) == []  # the windows' folder went with the solve
+
+
+def test_windowed_selection_is_the_whole_clip_selection(solver_kb, held_out):
+    tracks = held_out.tracks(35.0, 20.0, rng=np.random.default_rng(1), noise_px=2.0)
+    points = tracks.image_up()
+    points[20] = np.nan  # a frame without neighbours resets both graphs
+    r = {"F5": Retriever(solver_kb, "F5")}
+    nb = query_tracks(r, points, tracks.joint_names, 256)
+    for two_way in (False, True):
+        whole = select_neighbours(solver_kb, nb, window=6, k_hat=32, two_way=two_way)
+        store = WindowStore()  # the backward graph's states at the window ends
+        parts = select_windows(
+            solver_kb,
+            lambda a, b: query_tracks(r, points[a:b], tracks.joint_names, 256),
+            len(points),
+            7,
+            window=6,
+            k_hat=32,
+            two_way=two_way,
+            keep=store,
+        )
+        starts, sels = zip(*parts, strict=True)
+        assert starts == tuple(range(0, 40, 7))
+        for field in ("poses", "cameras", "costs", "weights", "valid"):
+            got = np.concatenate([getattr(s, field) for s in sels])
+            np.testing.assert_array_equal(got, getattr(whole, field), err_msg=field)
+        assert not whole.valid[20] and whole.valid.sum() == 39
+
+
+def test_store_on_disk_keeps_arrays_and_goes_away(tmp_path):
+    rng = np.random.default_rng(0)
+    a = {"poses": rng.integers(0, 9, (16, 4)), "weights": rng.random((16, 4))}
+    with WindowStore(tmp_path) as store:
+        store["nb0"] = a
+        store[3] = {"rings": np.zeros((0, 8))}
+        (folder,) = list(tmp_path.iterdir())
+        assert len(list(folder.iterdir())) == 5  # three arrays and two lists of names
+        back = store["nb0"]
+        assert back.keys() == a.keys()
+        for k in a:
+            np.testing.assert_array_equal(back[k], a[k])
+        assert store[3]["rings"].shape == (0, 8)
+    assert not folder.exists()
+
+
+def test_given_neighbours_are_windowed_like_retrieved_ones(solver_kb, held_out):
+    tracks = held_out.tracks(35.0, 20.0)
+    given = retrieve(solver_kb, tracks, PFV)
+    w = WindowedNeighbours.of(given, 16)
+    assert [a for a, _ in w.windows()] == [0, 16, 32]
+    back = w.gathered()
+    for field in ("poses", "cameras", "weights", "valid"):
+        np.testing.assert_array_equal(getattr(back, field), getattr(given, field))
+    assert w.first_valid.poses.shape == (1, given.poses.shape[1])
+    a = solve_motion(solver_kb, tracks, replace(PFV, stream_frames=16), neighbours=given)
+    b = solve_motion(solver_kb, tracks, PFV, neighbours=given)
+    np.testing.assert_array_equal(a.positions, b.positions)
