@@ -35,6 +35,7 @@ from ..body.projection import NORMALISATIONS, camera_axes, camera_grid, normaliz
 from ..body.skeleton import forward_kinematics
 from ..errors import InputError
 from ..parallel import usable_cores
+from . import kb_files
 from .features import load_feature_sets
 
 FORMAT = "pose_from_video.kb/1"
@@ -356,31 +357,42 @@ def save_knowledge_base(kb: KnowledgeBase, folder: Path, inputs_digest: str = ""
 
 
 def load_knowledge_base(folder: Path, mmap: bool = True) -> KnowledgeBase:
-    """Load a saved knowledge base; arrays are memory-mapped unless ``mmap`` is False."""
+    """Load a saved knowledge base; arrays are memory-mapped unless ``mmap`` is False.
+
+    Every file is checked first (``kb_files``): meta.json field by field, each array's dtype,
+    shape and length against meta.json and the other arrays. Raises InputError, one line naming
+    the file and the field, for a folder that is none, a corrupt or hostile meta.json, or an
+    array that is missing, cut short or of another shape or dtype.
+    """
     folder = Path(folder)
-    meta_path = folder / "meta.json"
-    if not meta_path.is_file():
-        raise InputError(f"expected a knowledge-base folder with meta.json, got {folder}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{meta_path}: not valid JSON ({e})") from None
-    if meta.get("format") != FORMAT:
-        raise InputError(f"{meta_path}: expected format {FORMAT!r}, got {meta.get('format')!r}")
-    mode = "r" if mmap else None
-    try:
-        arrays = {n: np.load(folder / f"{n}.npy", mmap_mode=mode) for n in _ARRAYS}
-        features = {
-            n: np.load(folder / f"features_{n}.npy", mmap_mode=mode) for n in meta["feature_joints"]
-        }
-    except (OSError, ValueError) as e:
-        raise InputError(f"{folder}: knowledge base is incomplete or corrupt ({e})") from None
-    missing = [k for k in _META_KEYS - {"inputs_digest"} if k not in meta]
-    if missing:
-        raise InputError(f"{meta_path}: expected keys {sorted(_META_KEYS)}, missing {missing}")
+    meta = kb_files.read_meta(folder, FORMAT, _META_KEYS - {"inputs_digest"})
+    joints = len(meta["joint_names"])
+    n = sum(c["n_frames"] for c in meta["clips"])
+    load = kb_files.load_array
+    arrays = {
+        "offsets": load(folder, "offsets", "f", (joints, 3), mmap),
+        "positions": load(folder, "positions", "f", (n, joints, 3), mmap),
+        "rotations": load(folder, "rotations", "f", (n, joints, 4), mmap),
+        "clip_of_pose": load(folder, "clip_of_pose", "iu", (n,), mmap),
+        "frame_of_pose": load(folder, "frame_of_pose", "iu", (n,), mmap),
+        "cameras": load(folder, "cameras", "f", (None, 2), mmap),
+    }
+    n_cameras = len(arrays["cameras"])
+    if not 1 <= n_cameras <= kb_files.MAX_CAMERAS:
+        raise InputError(
+            f"{folder / 'cameras.npy'}: expected 1 to {kb_files.MAX_CAMERAS} cameras, got "
+            f"{n_cameras}"
+        )
+    kb_files.check_small_arrays(folder, arrays, meta["clips"])
+    features = {
+        name: load(folder, f"features_{name}", "f", (n * n_cameras, 2 * len(js)), mmap)
+        for name, js in meta["feature_joints"].items()
+    }
     s = meta["settings"]
-    settings = KBSettings(**{**s, "features": tuple(s["features"]), "exclude": tuple(s["exclude"])})
-    size = sum(p.stat().st_size for p in folder.iterdir())
+    settings = KBSettings(
+        **{**s, "features": tuple(s.get("features", ())), "exclude": tuple(s.get("exclude", ()))}
+    )
+    size = sum(p.lstat().st_size for p in folder.iterdir())
     extra = {k: v for k, v in meta.items() if k not in _META_KEYS}
     return KnowledgeBase(
         joint_names=tuple(meta["joint_names"]),

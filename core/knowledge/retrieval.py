@@ -466,8 +466,8 @@ def cached_retriever(
     if path.is_file():
         try:
             return Retriever.load_tree(kb, path, feature_set, workers=workers)
-        except (InputError, pickle.UnpicklingError, EOFError, OSError):
-            path.unlink()  # stale or truncated: rebuilt below
+        except Exception:  # stale, truncated or other bytes (a cache): rebuilt below
+            path.unlink()
     r = Retriever(kb, feature_set, leafsize=leafsize, workers=workers)
     if save:
         tmp = path.with_name(path.name + ".tmp")

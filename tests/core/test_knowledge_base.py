@@ -182,9 +182,9 @@ def test_load_or_build_caches_until_inputs_or_settings_change(tmp_path: Path):
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda f: (f / "meta.json").write_text("{not json"), "meta.json: not valid JSON"),
-        (lambda f: (f / "positions.npy").unlink(), "knowledge base is incomplete or corrupt"),
-        (lambda f: (f / "features_F5.npy").write_bytes(b"\x93NUMPY"), "incomplete or corrupt"),
+        (lambda f: (f / "meta.json").write_text("{not json"), "meta.json: expected JSON, got a"),
+        (lambda f: (f / "positions.npy").unlink(), "positions.npy: expected an existing kno"),
+        (lambda f: (f / "features_F5.npy").write_bytes(b"\x93NUMPY"), "an unreadable header"),
         (
             lambda f: (f / "meta.json").write_text(json.dumps({"format": "other/2"})),
             f"expected format '{FORMAT}', got 'other/2'",
