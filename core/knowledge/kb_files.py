@@ -6,7 +6,9 @@ by field, by type and range; each ``.npy`` is judged by its header before it is 
 dtype, the shape that meta.json and the other arrays imply, and a file long enough for that shape
 (a file cut short would otherwise map short or fail deep in numpy). The small arrays' values are
 checked too (offsets, cameras, the clip and frame of every pose); the large ones (positions,
-rotations, features) are mapped, not read, so loading stays a matter of milliseconds.
+rotations) are read once in chunks with plain file reads (no page of the map is touched) and must
+be finite, positions within 10 m of the root and rotations unit quaternions; the features are
+mapped, not read (the kd-tree build reads them).
 
 Every message is one line naming the file and the field, expected vs got.
 """
@@ -26,6 +28,9 @@ MAX_FEATURE_SETS = 100
 MAX_CLIPS = 1_000_000
 MAX_POSES = 1 << 31
 MAX_CAMERAS = 100_000
+MAX_POSE_M = 10.0
+"""Distance of a normalised pose's joints from its root (a body is under 3 m tall)."""
+_CHECK_ROWS = 1 << 16  # poses read at a time when checking their values
 _NAME = re.compile(r"[A-Za-z0-9_+-]{1,64}")  # a feature set's name becomes a file name
 _CLIP_TEXT = ("name", "clip_id", "subject", "label", "family", "path")
 _SETTINGS = {"fps", "az_step", "el_step", "el_max", "features", "mirror", "exclude"}
@@ -225,3 +230,33 @@ def check_small_arrays(folder: Path, arrays: dict, clips: list) -> None:
                 f"{folder / (name + '.npy')}: expected {int(want[i])} at pose {i} (the poses of "
                 f"meta.json's clips in order), got {int(got[i])}"
             )
+
+
+def check_pose_values(folder: Path, n_poses: int) -> None:
+    """positions.npy finite within ``MAX_POSE_M`` and rotations.npy unit quaternions, read a
+    chunk of poses at a time with plain file reads (the headers already checked)."""
+    for name, bound in (("positions", MAX_POSE_M), ("rotations", 1.0 + 1e-3)):
+        path = folder / f"{name}.npy"
+        shape, dtype = npy_header(path)
+        row = math.prod(shape[1:])
+        offset = os.path.getsize(path) - math.prod(shape) * dtype.itemsize
+        with open(path, "rb") as f:
+            for start in range(0, n_poses, _CHECK_ROWS):
+                n = min(_CHECK_ROWS, n_poses - start)
+                f.seek(offset + start * row * dtype.itemsize)
+                a = np.fromfile(f, dtype=dtype, count=n * row).reshape((n,) + shape[1:])
+                if np.abs(a).max() <= bound and (name == "positions" or _unit(a)):
+                    continue  # the common case, in one pass (a NaN fails the comparison)
+                checks.finite_array(a, f"{path} (pose {start} on)", bound, "m" * (bound > 2))
+                norm = np.linalg.norm(a.astype(np.float64), axis=-1)
+                i = np.unravel_index(int(np.argmax(np.abs(norm - 1.0))), norm.shape)
+                raise InputError(
+                    f"{path}: expected unit quaternions, got one of length {norm[i]:.6g} at "
+                    f"pose {start + int(i[0])}"
+                )
+
+
+def _unit(q: np.ndarray) -> bool:
+    """Whether every quaternion of q (..., 4) has a length within 1e-3 of 1."""
+    sq = np.einsum("...i,...i->...", q, q, dtype=np.float64)
+    return bool(np.abs(sq - 1.0).max() <= 2e-3)

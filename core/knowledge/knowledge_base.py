@@ -384,6 +384,7 @@ def load_knowledge_base(folder: Path, mmap: bool = True) -> KnowledgeBase:
             f"{n_cameras}"
         )
     kb_files.check_small_arrays(folder, arrays, meta["clips"])
+    kb_files.check_pose_values(folder, n)
     features = {
         name: load(folder, f"features_{name}", "f", (n * n_cameras, 2 * len(js)), mmap)
         for name, js in meta["feature_joints"].items()

@@ -61,6 +61,11 @@ def _cut(folder: Path, name: str, keep: float) -> None:
     (folder / f"{name}.npy").write_bytes(data[: int(len(data) * keep)])
 
 
+def _pose(a: np.ndarray, i: int) -> np.ndarray:
+    """(N, 1, 1) True at pose i of an array of poses (N, J, d)."""
+    return (np.arange(len(a)) == i)[:, None, None]
+
+
 def _nested(depth: int):
     value: list = []
     for _ in range(depth):
@@ -195,6 +200,14 @@ DAMAGES = {
     "a NaN camera": (
         lambda f: _npy(f, "cameras", lambda a: np.where(a == a[1, 0], np.nan, a)),
         r"cameras.npy azimuths finite and within \+-360 degrees, got nan at index \[1\]",
+    ),
+    "a NaN joint position": (
+        lambda f: _npy(f, "positions", lambda a: np.where(_pose(a, 1), np.nan, a)),
+        r"positions.npy \(pose 0 on\) finite and within \+-10 m, got nan at index \[1, 0, 0\]",
+    ),
+    "a quaternion of length 0.5": (
+        lambda f: _npy(f, "rotations", lambda a: np.where(_pose(a, 7), 0.5 * a, a)),
+        r"rotations.npy: expected unit quaternions, got one of length 0.5 at pose 7",
     ),
     "an offset of 1e20 m": (
         lambda f: _npy(f, "offsets", lambda a: a * 1e20),
