@@ -59,6 +59,7 @@ TREE_FORMAT = "pose_from_video.kdtree/3"  # /3: camera-major rows
 _TREE_OPTIONS = {"balanced_tree": False, "compact_nodes": False}
 _CACHE_SIZE = 6  # the robust image solve (ch. 7.4) queries five joint sets per image
 _CHUNK_ROWS = 1 << 20  # rows per chunk when filling the tree input (40 MB of F5 float32)
+_MAX_FEATURE = 1e6  # normalised 2D poses are of order 1 (a tiny height can make them larger)
 # (id(kb), feature set, leafsize) -> (the features array the tree was built from, tree).
 # Holding the array keeps its id unique, so a new kb reusing an old id(kb) is detected.
 _tree_cache: dict[tuple[int, str, int], tuple[np.ndarray, cKDTree]] = {}
@@ -198,6 +199,12 @@ def tree_input(
     def fill(p0: int) -> None:
         p1 = min(p0 + step, n_poses)
         part = _read_rows(features, p0 * n_cameras, p1 * n_cameras).astype(np.float64)
+        if not np.abs(part).max(initial=0.0) <= _MAX_FEATURE:  # NaN fails the comparison too
+            where = getattr(features, "filename", None) or "the knowledge base's features"
+            raise InputError(
+                f"{where}: expected finite features within +-{_MAX_FEATURE:g} (normalised 2D "
+                f"poses), got {show_bad(part)} in rows {p0 * n_cameras} to {p1 * n_cameras - 1}"
+            )
         part = part.reshape(p1 - p0, n_cameras, -1)
         for c in range(n_cameras):  # one product per camera writes its rows in place
             np.matmul(part[:, c], basis, out=out3[c, p0:p1])
@@ -205,6 +212,12 @@ def tree_input(
     with ThreadPoolExecutor(max(1, int(workers or usable_cores()))) as pool:
         list(pool.map(fill, range(0, n_poses, step)))
     return out
+
+
+def show_bad(a: np.ndarray) -> str:
+    """The first entry of ``a`` that is not finite, else its largest magnitude, as text."""
+    bad = ~np.isfinite(a)
+    return f"{a[bad].flat[0]}" if bad.any() else f"{np.abs(a).max():g}"
 
 
 def _transposed_rows(rows: np.ndarray, n_inner: int, n_outer: int) -> np.ndarray:

@@ -293,3 +293,10 @@ def test_a_dangling_link_in_the_folder_and_a_corrupt_saved_tree(kb):
     again = cached_retriever(load_knowledge_base(kb), kb, "F5")  # rebuilt, not a crash
     assert again.n_rows == r.n_rows == 39 * loaded.n_cameras
     assert tree.stat().st_size > 1000
+
+
+def test_non_finite_features_are_refused_when_the_tree_is_built(kb):
+    _npy(kb, "features_F5", lambda a: np.where(np.arange(len(a))[:, None] == 9, np.inf, a))
+    loaded = load_knowledge_base(kb)  # the features are mapped, not read, at load
+    with pytest.raises(InputError, match=r"features_F5.npy: expected finite features within "):
+        cached_retriever(loaded, kb, "F5")
