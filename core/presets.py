@@ -15,16 +15,19 @@ Checks that need more than one value (a rig's ``hips`` must be one of its ``[bon
 with their preset kind and word their errors with :func:`preset_error`.
 """
 
+import math
 import re
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import checks
 from .errors import InputError
 
 PRESETS_DIR = Path(__file__).resolve().parent.parent / "presets"
 """``presets/`` of the checkout or of the installed extension."""
+_MAX_TOML_BYTES = 16 << 20  # a preset is a few kilobytes
 
 
 @dataclass(frozen=True)
@@ -55,7 +58,8 @@ class Table:
 
 
 def _number(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
+    """A finite int or float (not a bool): TOML's inf and nan are no settings."""
+    return checks.is_number(x) and (isinstance(x, int) or math.isfinite(x))
 
 
 def _integer(x: object) -> bool:
@@ -68,12 +72,24 @@ def _strings(x: object) -> bool:
 
 STRING = Value("a string", lambda x: isinstance(x, str))
 BOOLEAN = Value("true or false", lambda x: isinstance(x, bool))
-NUMBER = Value("a number", _number)
+NUMBER = Value("a finite number", _number)
 POSITIVE = Value("a number > 0", lambda x: _number(x) and x > 0)
 NON_NEGATIVE = Value("a number >= 0", lambda x: _number(x) and x >= 0)
 INTEGER = Value("an integer", _integer)
 COUNT = Value("an integer > 0", lambda x: _integer(x) and x > 0)
 STRINGS = Value("a list of strings", _strings)
+
+
+def number(lo: float, hi: float, unit: str = "") -> Value:
+    """A finite number within [lo, hi] ("a number in [0, 1e+06]"); integers are compared
+    exactly, so one of 400 digits is refused, not overflowed."""
+    words = f"a number in [{lo:g}, {hi:g}]" + (f" {unit}" if unit else "")
+    return Value(words, lambda x: _number(x) and lo <= x <= hi)
+
+
+def integer(lo: int, hi: int) -> Value:
+    """An integer (not a bool or float) within [lo, hi] ("an integer in [1, 10000000]")."""
+    return Value(f"an integer in [{lo}, {hi}]", lambda x: _integer(x) and lo <= x <= hi)
 
 
 def one_of(*choices: object) -> Value:
@@ -87,16 +103,41 @@ def read_toml(path: str | Path, what: str = "preset") -> dict:
 
     Raises
     ------
-    InputError : "<path>: cannot read the <what> (<reason>)" or "<name>: not valid TOML (...)".
+    InputError : "<path>: cannot read the <what> (<reason>)" for a path that is no readable
+        file (a folder, a broken link, a device), "<name>: not valid TOML (...)" for bytes that
+        are not UTF-8 TOML, integers of over 4300 digits or nesting deeper than
+        ``checks.MAX_JSON_DEPTH``.
     """
     path = Path(path)
+    problem = checks.file_problem(path, _MAX_TOML_BYTES)
+    if problem and problem != "none":
+        raise InputError(f"{path}: cannot read the {what} (expected a TOML file, got {problem})")
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            data = tomllib.load(f)
     except OSError as exc:
         raise InputError(f"{path}: cannot read the {what} ({exc.strerror})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path.name}: not valid TOML ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{path.name}: not valid TOML (expected UTF-8, got {exc.reason})"
+        ) from None
+    except RecursionError:
+        raise InputError(
+            f"{path.name}: not valid TOML (expected nesting at most {checks.MAX_JSON_DEPTH} "
+            "deep, got deeper than the parser can go)"
+        ) from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise InputError(
+            f"{path.name}: not valid TOML (expected numbers Python can read, got {exc})"
+        ) from None
+    if checks.json_depth(data) > checks.MAX_JSON_DEPTH:
+        raise InputError(
+            f"{path.name}: expected tables and arrays nested at most {checks.MAX_JSON_DEPTH} "
+            f"deep, got more"
+        )
+    return data
 
 
 def load_preset(
@@ -136,7 +177,7 @@ def preset_error(path: str | Path, key: str, expected: str, got: object) -> Inpu
 
     ``key`` is the field as the messages show it: ``"hips"``, ``"[weights] prior"``.
     """
-    return InputError(f"{Path(path).name}: expected {key} {expected}, got {got!r}")
+    return InputError(f"{Path(path).name}: expected {key} {expected}, got {checks.show(got)}")
 
 
 def _label(parts: tuple[str, ...]) -> str:

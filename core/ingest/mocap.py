@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks
 from ..body.canonical import CANONICAL_JOINTS, CanonicalClip, canonical_clip_from_positions
 from ..body.canonical_detail import (
     CANONICAL_INDEX,
@@ -28,15 +29,14 @@ from ..checks import MAX_FRAMES, MAX_METRES, finite_array, fps_number
 from ..errors import InputError
 from ..presets import (
     BOOLEAN,
-    INTEGER,
-    NUMBER,
-    POSITIVE,
     PRESETS_DIR,
     STRING,
     STRINGS,
     Table,
     Value,
+    integer,
     load_preset,
+    number,
     one_of,
 )
 from .asf_amc import hdm05_clip_info, read_amc
@@ -91,12 +91,14 @@ def _joint_spec(x: object) -> bool:
         and set(x) <= {"between", "t"}
         and STRINGS.accepts(x["between"])
         and len(x["between"]) == 2
-        and NUMBER.accepts(x.get("t", 0.5))
+        and _T.accepts(x.get("t", 0.5))
     )
 
 
+_T = number(-10.0, 10.0)  # between = [a, b]: a + t (b - a)
 _JOINT_SPEC = Value(
-    "a source joint name, { mean = [names] } or { between = [a, b], t = number }", _joint_spec
+    "a source joint name, { mean = [names] } or { between = [a, b], t = a number in [-10, 10] }",
+    _joint_spec,
 )
 SKELETON_SCHEMA = Table(
     keys={
@@ -104,10 +106,13 @@ SKELETON_SCHEMA = Table(
         "description": STRING,
         "detect": STRINGS,
         "reject": STRINGS,
-        "unit_scale": Value("a number > 0 or 'auto'", lambda x: x == "auto" or POSITIVE.accepts(x)),
+        "unit_scale": Value(
+            "a number in [1e-06, 1e+06] or 'auto'",
+            lambda x: x == "auto" or number(1e-6, 1e6).accepts(x),
+        ),
         "up_axis": one_of("y", "z"),
-        "skip_first_frames": Value("an integer >= 0", lambda x: INTEGER.accepts(x) and x >= 0),
-        "fps_overrides": Table(values=POSITIVE),
+        "skip_first_frames": integer(0, checks.MAX_FRAMES),
+        "fps_overrides": Table(values=number(*checks.FPS_RANGE, "frames per second")),
         "root_position_relative": BOOLEAN,
         "joints": Table(
             keys={j: _JOINT_SPEC for j in CANONICAL_JOINTS}, required=tuple(CANONICAL_JOINTS)

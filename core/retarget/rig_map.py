@@ -30,13 +30,13 @@ from pathlib import Path
 from ..body.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from ..errors import InputError
 from ..presets import (
-    INTEGER,
-    NUMBER,
     PRESETS_DIR,
     STRING,
     STRINGS,
     Table,
+    integer,
     load_preset,
+    number,
     preset_error,
 )
 
@@ -100,10 +100,10 @@ RIG_SCHEMA = Table(
         "detect": STRINGS,
         "hips": STRING,
         "root": STRING,
-        "priority": INTEGER,
+        "priority": integer(-1000, 1000),
         "bones": Table(values=STRING, expected="a non-empty table of bone = joint", non_empty=True),
         "properties": Table(
-            values=Table(values=NUMBER, expected="a table of custom property = number")
+            values=Table(values=number(-1e6, 1e6), expected="a table of custom property = number")
         ),
     },
     required=("name", "bones"),

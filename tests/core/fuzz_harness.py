@@ -419,3 +419,99 @@ def result_problem(
     if np.isinf(residual).any() or np.isnan(residual).all():
         return f"residuals {residual[:4]}"
     return None
+
+
+# --- knowledge-base folders -----------------------------------------------------------------
+
+ARRAY_OPS = [
+    "cut",
+    "cut header",
+    "empty",
+    "text",
+    "float64",
+    "int64",
+    "object",
+    "bool",
+    "complex",
+    "fortran",
+    "drop column",
+    "add row",
+    "flatten",
+    "transpose",
+    "value",
+    "folder",
+    "missing",
+    "broken link",
+]
+ARRAY_VALUES = [np.nan, np.inf, -np.inf, 1e30, -1, 2**40, 0, 1e-300]
+
+
+def mutate_array(path, op: str, a: int, token: str) -> None:
+    """Damage the ``.npy`` file at ``path`` by ``op``; ``a`` picks a place or a value."""
+    data = path.read_bytes()
+    if op in ("cut", "cut header", "empty", "text", "folder", "missing", "broken link"):
+        path.unlink()
+        if op == "cut":
+            path.write_bytes(data[: a % max(len(data), 1)])
+        elif op == "cut header":
+            path.write_bytes(data[: a % 128])
+        elif op == "empty":
+            path.write_bytes(b"")
+        elif op == "text":
+            path.write_bytes(data[:10] + token.encode("utf-8", "surrogateescape") + data[10:])
+        elif op == "folder":
+            path.mkdir()
+        elif op == "broken link":
+            path.symlink_to(path.with_name("gone"))
+        return
+    x = np.load(path)
+    if op in ("float64", "int64", "object", "bool", "complex"):
+        with np.errstate(all="ignore"):
+            x = x.astype(op if op != "int64" else np.int64)
+    elif op == "fortran":
+        x = np.asfortranarray(x)
+    elif op == "drop column" and x.ndim and x.shape[-1] > 0:
+        x = x[..., :-1]
+    elif op == "add row":
+        x = np.concatenate([x, x[:1]]) if x.ndim and len(x) else x
+    elif op == "flatten":
+        x = x.ravel()
+    elif op == "transpose":
+        x = x.T
+    elif op == "value" and x.size:
+        x = x.astype(np.float64) if x.dtype.kind in "iu" and a % 2 else x.copy()
+        with np.errstate(all="ignore"):
+            x.flat[a % x.size] = ARRAY_VALUES[a % len(ARRAY_VALUES)]
+    np.save(path, x, allow_pickle=True)
+
+
+def kb_problem(kb) -> str | None:
+    """Why a loaded knowledge base is nonsense, or None: its arrays of the shapes its meta
+    implies, positions finite within 10 m of the root, unit rotations, finite cameras, a summary
+    that is JSON, and a retrieval whose distances are finite."""
+    from core.knowledge.retrieval import Retriever
+
+    n, j = kb.n_poses, len(kb.joint_names)
+    if kb.positions.shape != (n, j, 3) or kb.rotations.shape != (n, j, 4):
+        return f"positions {kb.positions.shape}, rotations {kb.rotations.shape}"
+    if sum(c["n_frames"] for c in kb.clips) != n or len(kb.clip_of_pose) != n:
+        return "clips that do not add up to the poses"
+    p = np.asarray(kb.positions, dtype=np.float64)
+    if not np.isfinite(p).all() or np.abs(p).max() > 10.0:
+        return f"positions out to {np.nanmax(np.abs(p)):g} m"
+    q = np.linalg.norm(np.asarray(kb.rotations, dtype=np.float64), axis=-1)
+    if not np.allclose(q, 1.0, atol=1e-3):
+        return "rotations that are not unit quaternions"
+    if not np.isfinite(kb.cameras).all():
+        return "non-finite cameras"
+    json.dumps(kb.info(), allow_nan=False)
+    for name, joints in kb.feature_joints.items():
+        if kb.features[name].shape != (n * kb.n_cameras, 2 * len(joints)):
+            return f"features {name} of shape {kb.features[name].shape}"
+    name = next(iter(kb.features))
+    r = Retriever(kb, name)
+    rng = np.random.default_rng(0)
+    nb = r.query(rng.normal(size=(2, len(r.joints), 2)), min(8, r.n_rows))
+    if not np.isfinite(nb.distances).all() or (nb.poses >= n).any() or (nb.poses < 0).any():
+        return "a retrieval with non-finite distances or poses out of range"
+    return None

@@ -28,6 +28,7 @@ import io
 import json
 import os
 import re
+import shutil
 import time
 from collections import Counter
 from pathlib import Path
@@ -54,12 +55,15 @@ from core.solve.image import solve_images
 from core.solve.video import load_solver_config, solve_motion
 
 from .fuzz_harness import (
+    ARRAY_OPS,
     BAD,
     classify,
     clip_problem,
     json_mutations,
+    kb_problem,
     markers_problem,
     memory_bound,
+    mutate_array,
     mutate_json,
     mutate_text,
     result_problem,
@@ -148,6 +152,18 @@ class Fuzz:
     @property
     def kb_folder(self) -> Path:
         return Path(self.kb.meta["folder"])
+
+    @property
+    def small_kb(self) -> Path:
+        """A saved knowledge base of the real walk alone (39 poses, F5 and F14, 90 x 45 degree
+        cameras, 0.4 MB): copied and damaged by each knowledge-base case."""
+        folder = self.folder / "small_kb"
+        if not folder.is_dir():
+            clips, _ = load_library([WALK])
+            settings = KBSettings(az_step=90, el_step=45, features=("F5", "F14"))
+            save_knowledge_base(build_knowledge_base(clips, settings), folder, "digest")
+            self.small_meta = json.loads((folder / "meta.json").read_text())
+        return folder
 
     @staticmethod
     def _photo() -> dict:
@@ -271,6 +287,33 @@ def run_video_solve(fz: Fuzz, case):
     return run, ()  # the solver's own errors are about the tracks, not the file
 
 
+def run_kb(fz: Fuzz, case):
+    """A copy of a real saved knowledge base with its meta.json, one of its arrays or the folder
+    itself damaged, loaded: a clean error naming the file, or a sane knowledge base."""
+    _, mode, jm, tm, _ = case
+    folder = fz.case_folder() / "kb"
+    shutil.copytree(fz.small_kb, folder)
+    meta = folder / "meta.json"
+    if mode == "meta":
+        meta.write_text(to_json_text(mutate_json(fz.small_meta, jm)), encoding="utf-8")
+    elif mode == "meta text":
+        text = mutate_text(meta.read_text(), tm)
+        meta.write_bytes(text.encode("utf-8", "surrogateescape"))
+    elif mode == "array":
+        files = sorted(folder.glob("*.npy"))
+        a = jm[0][1]
+        mutate_array(
+            files[a % len(files)], ARRAY_OPS[a // len(files) % len(ARRAY_OPS)], a, tm[0][3]
+        )
+    else:  # the folder itself is something else
+        shutil.rmtree(folder)
+        kind = PATH_KINDS[jm[0][1] % len(PATH_KINDS)]
+        folder = _cli_path(folder.parent, kind, "kb", None)
+        if kind == "file":
+            folder.write_text("x")
+    return (lambda: kb_problem(load_knowledge_base(folder))), (str(folder),)
+
+
 PATH_KINDS = ["file", "file", "file", "folder", "broken link", "missing", "under a file", "device"]
 NUMBER_TEXTS = ["0", "1", "30", "-1", "nan", "inf", "-inf", "1e999", "1e-320", "1e300", "2.5"]
 COMMANDS = {  # command -> (its flags that take numbers, (input, output, second output) names)
@@ -381,6 +424,10 @@ FORMATS = {
     "DeepMimic": (_case("deepmimic", JSON_MODES), run_deepmimic),
     "BVH": (_case("bvh", ["text"]), run_bvh),
     "ASF/AMC": (_case("amc", ["amc"] * 3 + ["asf"]), run_asf_amc),
+    "knowledge base": (
+        _case("small_kb", ["meta", "meta", "meta text", "array", "array", "array", "folder"]),
+        run_kb,
+    ),
     "CLI paths": (cli_cases, run_cli),
     "image solve": (_case("photo", JSON_MODES), run_image_solve),
     "video solve": (_case("known", JSON_MODES), run_video_solve),

@@ -239,14 +239,18 @@ def test_solver_presets(tmp_path):
     with pytest.raises(InputError, match="expected warm_start previous or best, got 'last'"):
         load_solver_config(str(bad))
     bad.write_text('x_scale = "auto"\n')
-    with pytest.raises(InputError, match="expected x_scale 'jac' or a number > 0, got 'auto'"):
+    with pytest.raises(
+        InputError, match=r"expected x_scale 'jac' or a number in \[1e-12, 1e\+12\], got 'auto'"
+    ):
         load_solver_config(str(bad))
     bad.write_text("weight_power = 0\n")
-    with pytest.raises(InputError, match="expected weight_power a number > 0, got 0"):
+    with pytest.raises(
+        InputError, match=r"expected weight_power a number in \[0.001, 100\], got 0"
+    ):
         load_solver_config(str(bad))
     bad.write_text("tilt_gate_deg = -5\n")
     with pytest.raises(
-        InputError, match=r"expected tilt_gate_deg a number > 0 \(degrees\), got -5"
+        InputError, match=r"expected tilt_gate_deg a number in \[0.001, 360\] degrees, got -5"
     ):
         load_solver_config(str(bad))
     bad.write_text('two_way = "yes"\n')
