@@ -10,14 +10,13 @@ maps one source's joints onto a marker set - a joint name, ``{between = [a, b], 
 units and up axis. Every bad key or value raises one ``InputError`` naming the file.
 """
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..presets import PRESETS_DIR
+from ..presets import PRESETS_DIR, read_toml
 
 MARKER_SET_FORMAT = "pose_from_video.quadruped_markers/1"
 SOURCE_FORMAT = "pose_from_video.quadruped_source/1"
@@ -137,13 +136,8 @@ class SourcePreset:
 
 
 def _read_toml(path: Path, what: str) -> dict:
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except OSError as e:
-        raise InputError(f"{path}: expected a readable {what} TOML file ({e.strerror})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{path.name}: expected TOML, got {e}") from None
+    """The TOML table of a marker-set or source preset, through the one loader."""
+    return read_toml(path, what)
 
 
 def _check_keys(d: dict, name: str, types: dict, required: tuple[str, ...]) -> None:
