@@ -196,9 +196,9 @@ def _solve_video(args: argparse.Namespace) -> int:
 
     _check_outputs([args.out, args.bvh], "result")
     _check_args(args, k=(1, 10**7))
-    kb = load_knowledge_base(Path(args.kb))
-    tracks = read_tracks(Path(args.tracks))
     config = _with_intrinsics(load_solver_config(args.config).with_k(args.k), args)
+    tracks = read_tracks(Path(args.tracks))
+    kb = load_knowledge_base(Path(args.kb))
     result = solve_motion(kb, tracks, config, progress=_progress_printer(args.progress))
     _check_result(result.positions, "the solved positions")
     with outputs([args.out, args.bvh], "result") as (npz, bvh):
@@ -231,9 +231,9 @@ def _evaluate_video(args: argparse.Namespace) -> int:
     sources = [checks.existing_file(c, "MoCap") for c in args.clips]
     _check_outputs([args.json, args.heatmap], "evaluation")
     _check_args(args, k=(1, 10**7), noise=(0.0, 1e4), seed=(0, 2**63 - 1))
+    config = load_solver_config(args.config).with_k(args.k)
     kb = load_knowledge_base(Path(args.kb))
     clips = [load_clip(c, fps=kb.settings.fps) for c in sources]
-    config = load_solver_config(args.config).with_k(args.k)
     result = evaluate_video(
         kb,
         clips,
