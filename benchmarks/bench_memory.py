@@ -14,7 +14,9 @@ with the ``pfv`` preset (k = 4096, two-way OLNG); its peak resident memory is th
 ``ru_maxrss`` (``os.wait4``). The streamed solve (``stream_frames`` = 256, the default) is run
 for ``--frames``; the un-windowed one (``stream_frames`` = N: one window, what the solver did
 before) for ``--unwindowed``, in the same run. KiB per frame is (peak - the 1 k-frame
-streamed solve's peak) / (N - 1000), and the whole peak over N for 1 k. BLAS runs on one
+streamed solve's peak) / (N - 1000), and the whole peak over N for 1 k; CPU seconds are the
+child's user + system time. ``--max-nfev`` lowers the LM evaluations per frame for a quicker
+run (the memory does not depend on it). BLAS runs on one
 thread (``OPENBLAS_NUM_THREADS=1``), as on two shared cores its threads only compete.
 """
 
@@ -24,7 +26,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,21 +35,19 @@ PYTHON = sys.executable
 
 
 def _run(args: list[str]) -> tuple[float, float, str]:
-    """Run ``python -m core ARGS``; (peak RSS MiB, wall seconds, stdout). Raises on failure."""
+    """Run ``python -m core ARGS``; (peak RSS MiB, CPU seconds, stdout). Raises on failure."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(ROOT))
-    t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         p = subprocess.Popen(
             [PYTHON, "-m", "core", *args], cwd=ROOT, env=env, stdout=out, stderr=err
         )
         _, status, usage = os.wait4(p.pid, 0)  # the child's own rusage: its peak RSS
         p.returncode = os.waitstatus_to_exitcode(status)
-        seconds = time.perf_counter() - t0
         out.seek(0)
         err.seek(0)
         if p.returncode:
             raise SystemExit(f"python -m core {' '.join(args)} failed: {err.read().strip()[-500:]}")
-        return usage.ru_maxrss / 1024, seconds, out.read()
+        return usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime, out.read()
 
 
 def _tiled_tracks(source: Path, n: int, out: Path) -> None:
@@ -78,7 +77,14 @@ def main() -> None:
     p.add_argument("--kb", type=Path, default=ROOT / "out" / "kb_memory")
     p.add_argument("--frames", type=int, nargs="+", default=[1000, 10000, 100000])
     p.add_argument("--unwindowed", type=int, nargs="*", default=[1000, 10000])
-    p.add_argument("--config", default="pfv")
+    p.add_argument("--config", default="pfv", help="solver preset name (presets/solver)")
+    p.add_argument(
+        "--max-nfev",
+        type=int,
+        default=None,
+        help="LM evaluations per frame instead of the preset's (time only: memory does not "
+        "depend on it)",
+    )
     args = p.parse_args()
     _ensure_kb(args.kb)
     rows = []
@@ -93,22 +99,34 @@ def main() -> None:
                 _tiled_tracks(tmp / "clip.json", n, tracks)
             solve = ["solve", "video", "--kb", str(args.kb), "--tracks", str(tracks),
                      "--out", str(tmp / "r.npz"), "--bvh", str(tmp / "r.bvh")]  # fmt: skip
-            if mode == "one window":
-                base = ROOT / "presets" / "solver" / f"{args.config}.toml"
-                config = tmp / "one_window.toml"
-                config.write_text(f"stream_frames = {n}\n" + base.read_text())
-                solve += ["--config", str(config)]
-            else:
-                solve += ["--config", args.config]
+            config = tmp / f"{mode.replace(' ', '_')}_{n}.toml"
+            config.write_text(
+                _config_text(args.config, n if mode == "one window" else None, args.max_nfev)
+            )
+            solve += ["--config", str(config)]
             peak, seconds, out = _run(solve)
             rows.append((n, mode, peak, seconds, json.loads(out)["k"]))
-            print(f"{n:>7} frames {mode:>10}: peak {peak:8.1f} MiB, {seconds:7.1f} s", flush=True)
+            print(
+                f"{n:>7} frames {mode:>10}: peak {peak:8.1f} MiB, {seconds:7.1f} CPU s", flush=True
+            )
     _table(rows)
+
+
+def _config_text(name: str, stream_frames: int | None, max_nfev: int | None) -> str:
+    """The preset ``name`` with ``stream_frames`` and ``max_nfev`` set (None: as it is)."""
+    lines = (ROOT / "presets" / "solver" / f"{name}.toml").read_text().split("\n")
+    head = []
+    if stream_frames is not None:
+        head.append(f"stream_frames = {stream_frames}")
+    if max_nfev is not None:
+        lines = [x for x in lines if not x.startswith("max_nfev")]
+        head.append(f"max_nfev = {max_nfev}")
+    return "\n".join(head + lines)
 
 
 def _table(rows: list) -> None:
     base = {mode: peak for n, mode, peak, _, _ in rows if n == min(r[0] for r in rows)}
-    print("\n| frames | solve | k | peak RSS MiB | KiB per frame | vs one window | s |")
+    print("\n| frames | solve | k | peak RSS MiB | KiB per frame | vs one window | CPU s |")
     print("|---:|---|---:|---:|---:|---:|---:|")
     for n, mode, peak, seconds, k in rows:
         n0 = min(r[0] for r in rows if r[1] == mode)
