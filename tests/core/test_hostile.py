@@ -88,8 +88,21 @@ def _tracks_with(**changes) -> dict:
             r"expected 'known_3d' joints to be all 19 canonical joints, got \[\['pelvis'\], ",
         ),
         ({"keyframes": [HUGE]}, r"expected keyframes in 0..11, got \[an integer of about 401"),
+        (
+            {"joints": lambda d: d["joints"].__setitem__(2, ["right_wrist"])},
+            r"walk.tracks.json: expected 'joints' as a list of names, got \['head', 'left_wrist', "
+            r"\['right_wrist'\]",
+        ),
     ],
-    ids=["fps", "image_size", "points", "known_3d points", "known_3d joint name", "keyframes"],
+    ids=[
+        "fps",
+        "image_size",
+        "points",
+        "known_3d points",
+        "known_3d joint name",
+        "keyframes",
+        "a joint name that is a list",
+    ],
 )
 def test_huge_integers_and_odd_names_in_a_track_file_are_refused(tmp_path, change, match):
     path = _json(tmp_path / "walk.tracks.json", _tracks_with(**change))

@@ -7,6 +7,7 @@ measured by benchmarks/bench_memory.py, not here.
 """
 
 import tempfile
+import tracemalloc
 from dataclasses import replace
 
 import numpy as np
@@ -114,3 +115,37 @@ def test_given_neighbours_are_windowed_like_retrieved_ones(solver_kb, held_out):
     a = solve_motion(solver_kb, tracks, replace(PFV, stream_frames=16), neighbours=given)
     b = solve_motion(solver_kb, tracks, PFV, neighbours=given)
     np.testing.assert_array_equal(a.positions, b.positions)
+
+
+def _tiled(tracks: Tracks, n: int) -> Tracks:
+    """The tracks played forwards and backwards in turn to ``n`` frames."""
+    loop = np.concatenate([tracks.points, tracks.points[-2:0:-1]])
+    return replace(tracks, points=loop[np.arange(n) % len(loop)], keyframes=())
+
+
+def _peak_mib(solve) -> float:
+    tracemalloc.start()
+    try:
+        solve()
+        return tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_streamed_solve_grows_by_its_per_frame_arrays_only(solver_kb, held_out, temp_folder):
+    """Three times the frames: one window's memory grows with the kNN answer of every frame
+    (measured 34 KiB per frame at k = 256), the streamed solve's only by its per-frame arrays
+    (rotations, positions, camera, tracks; measured 0.4-1.5 KiB per frame)."""
+    tracks = held_out.tracks(35.0, 20.0)
+    config = replace(PFV.with_k(256), max_nfev=1)
+    solve_motion(solver_kb, _tiled(tracks, 32), config)  # the kd-tree, built before measuring
+    peaks = {}
+    for frames in (32, 96):
+        t = _tiled(tracks, frames)
+        for w in (16, frames):
+            run = replace(config, stream_frames=w)
+            peaks[frames, w] = _peak_mib(lambda t=t, run=run: solve_motion(solver_kb, t, run))
+    streamed = (peaks[96, 16] - peaks[32, 16]) * 1024 / 64  # KiB per frame
+    one = (peaks[96, 96] - peaks[32, 32]) * 1024 / 64
+    print(f"KiB per frame: streamed {streamed:.2f}, one window {one:.2f}")
+    assert streamed < 4 and one > 8
