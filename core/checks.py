@@ -41,6 +41,10 @@ MAX_PIXELS = 1e6
 """Magnitude of any pixel coordinate."""
 MAX_METRES = 10_000.0
 """Distance of any position in metres from the origin of its world."""
+MAX_NEIGHBOURS = 100_000
+"""Knowledge-base neighbours retrieved per frame or image, k (the seed uses 4096; each costs
+about 50 bytes and 0.2 microseconds per frame, and a solve streams fewer frames at a time when
+k is large)."""
 MIN_EXTENT_PX = 1.0
 """Smallest extent (bounding-box diagonal) of the 2D points of one frame, pixels."""
 

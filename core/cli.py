@@ -142,7 +142,8 @@ def _evaluate_retrieval(args: argparse.Namespace) -> int:
     sources = [checks.existing_file(c, "MoCap") for c in args.clips]
     if args.json:
         checks.output_file(args.json, "JSON")
-    _check_args(args, k=(1, 10**7), k_hat=(1, 10**7), noise=(0.0, 1e4), hit_cm=(0.0, 1e4))
+    k = (1, checks.MAX_NEIGHBOURS)
+    _check_args(args, k=k, k_hat=k, noise=(0.0, 1e4), hit_cm=(0.0, 1e4))
     _check_args(args, seed=(0, 2**63 - 1))
     kb = load_knowledge_base(Path(args.kb))
     clips = [load_clip(c, fps=kb.settings.fps) for c in sources]
@@ -195,7 +196,7 @@ def _solve_video(args: argparse.Namespace) -> int:
     from .solve.video import solve_motion
 
     _check_outputs([args.out, args.bvh], "result")
-    _check_args(args, k=(1, 10**7))
+    _check_args(args, k=(1, checks.MAX_NEIGHBOURS))
     config = _with_intrinsics(load_solver_config(args.config).with_k(args.k), args)
     tracks = read_tracks(Path(args.tracks))
     kb = load_knowledge_base(Path(args.kb))
@@ -230,7 +231,7 @@ def _evaluate_video(args: argparse.Namespace) -> int:
 
     sources = [checks.existing_file(c, "MoCap") for c in args.clips]
     _check_outputs([args.json, args.heatmap], "evaluation")
-    _check_args(args, k=(1, 10**7), noise=(0.0, 1e4), seed=(0, 2**63 - 1))
+    _check_args(args, k=(1, checks.MAX_NEIGHBOURS), noise=(0.0, 1e4), seed=(0, 2**63 - 1))
     config = load_solver_config(args.config).with_k(args.k)
     kb = load_knowledge_base(Path(args.kb))
     clips = [load_clip(c, fps=kb.settings.fps) for c in sources]

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks
 from ..errors import InputError
 from ..presets import (
     BOOLEAN,
@@ -76,10 +77,8 @@ class SolverConfig:
         return replace(self, k=k, k_hat=min(self.k_hat, k))
 
 
-MAX_K = 10**7
-"""Neighbours retrieved per frame or image (the command line's --k has the same bound)."""
-_COUNT_K = integer(1, MAX_K)
-_NFEV = integer(1, 10_000)
+_COUNT_K = integer(1, checks.MAX_NEIGHBOURS)  # the command line's --k has the same bound
+_NFEV = integer(1, 1_000)
 _COMPONENTS = integer(1, 1_000)
 _WEIGHT = number(0.0, 1e6)
 _TOLERANCE = number(1e-15, 1.0)
@@ -91,7 +90,7 @@ VIDEO_SOLVER_SCHEMA = Table(
         "k": _COUNT_K,
         "k_hat": _COUNT_K,
         "use_olng": BOOLEAN,
-        "window": integer(1, 10_000),
+        "window": integer(1, 1_000),
         "two_way": BOOLEAN,
         "n_components": _COMPONENTS,
         "control_case": one_of(1, 2),

@@ -36,7 +36,7 @@ from .neighbours import (
     neighbour_accelerations,
 )
 from .result import SolveResult
-from .windows import WindowedNeighbours, retrieve_windows, window_store
+from .windows import WindowedNeighbours, retrieve_windows, window_frames, window_store
 
 _CAMERA_SIGMAS = FrameProblem.camera_sigmas  # root offset, heading, log-scale refinement
 _KNOWN_SCALE_SIGMAS = (_CAMERA_SIGMAS[0], _CAMERA_SIGMAS[1], 1e-4)
@@ -52,9 +52,9 @@ def solve_motion(
 ) -> SolveResult:
     """Reconstruct a full-body motion from 2D tracks.
 
-    The clip is retrieved and fitted ``config.stream_frames`` frames at a time
-    (``windows.retrieve_windows``): the memory is bounded by that window, not by the clip's
-    length, and the result is the same as in one window.
+    The clip is retrieved and fitted ``config.stream_frames`` frames at a time, fewer for a
+    large k (``windows.window_frames``, ``windows.retrieve_windows``): the memory is bounded by
+    that window, not by the clip's length, and the result is the same as in one window.
     progress: optional callable(fraction, message), called during retrieval (the first fifth:
     every 64 frames of each pass) and every few solved frames; raising from it (e.g.
     KeyboardInterrupt) cancels the solve with nothing half-made.
@@ -63,6 +63,8 @@ def solve_motion(
     benchmark).
     """
     config = config or load_solver_config("ch5")
+    rows = kb.n_poses * kb.n_cameras
+    config = replace(config, stream_frames=window_frames(config, rows))
     with window_store(tracks.n_frames, config.stream_frames) as store:
         return _solve_motion(kb, tracks, config, progress, neighbours, store)
 

@@ -29,6 +29,17 @@ from .config import SolverConfig
 from .neighbours import WeightedNeighbours, check_tracks, retriever_for
 
 _FIELDS = ("poses", "cameras", "weights", "valid")
+WINDOW_BYTES = 256 << 20
+"""Memory for one window's kNN answer and OLNG costs, about 56 bytes per neighbour and frame:
+with a large k a window holds fewer than ``SolverConfig.stream_frames`` frames."""
+_BYTES_PER_NEIGHBOUR = 56
+
+
+def window_frames(config: SolverConfig, n_poses_cameras: int) -> int:
+    """Frames per window: ``config.stream_frames``, fewer when k (at most ``n_poses_cameras``,
+    the knowledge base's rows) would make a window need more than ``WINDOW_BYTES``."""
+    k = min(config.k, n_poses_cameras)
+    return max(1, min(config.stream_frames, WINDOW_BYTES // (_BYTES_PER_NEIGHBOUR * k)))
 
 
 class WindowStore:

@@ -40,19 +40,19 @@ VIDEO = {
         "weight_power = nan",
         r"weight_power a number in \[0.001, 100\], got nan",
     ),
-    "k of 0": ("k =", "k = 0", r"k an integer in \[1, 10000000\], got 0"),
+    "k of 0": ("k =", "k = 0", r"k an integer in \[1, 100000\], got 0"),
     "k of 10**30": (
         "k =",
         "k = 1" + "0" * 30,
-        r"k an integer in \[1, 10000000\], got an integer of about 31 digits",
+        r"k an integer in \[1, 100000\], got an integer of about 31 digits",
     ),
     "window of 10**12": (
         "window",
         "window = 1000000000000",
-        r"window an integer in \[1, 10000\], got 1000000000000",
+        r"window an integer in \[1, 1000\], got 1000000000000",
     ),
-    "k as text": ("k =", 'k = "4096"', r"k an integer in \[1, 10000000\], got '4096'"),
-    "k as a float": ("k =", "k = 4096.0", r"k an integer in \[1, 10000000\], got 4096.0"),
+    "k as text": ("k =", 'k = "4096"', r"k an integer in \[1, 100000\], got '4096'"),
+    "k as a float": ("k =", "k = 4096.0", r"k an integer in \[1, 100000\], got 4096.0"),
     "an infinite prior weight": (
         "prior",
         "prior = inf",
@@ -76,7 +76,7 @@ VIDEO = {
     "max_nfev of a million": (
         "max_nfev",
         "max_nfev = 1000000",
-        r"max_nfev an integer in \[1, 10000\], got 1000000",
+        r"max_nfev an integer in \[1, 1000\], got 1000000",
     ),
     "a boolean n_components": (
         "n_components",
@@ -130,7 +130,7 @@ def test_a_hostile_video_solver_preset_gives_one_line_with_the_range(tmp_path, n
 def test_image_and_robust_presets_are_bounded_too(tmp_path):
     path = _edited(tmp_path, SOLVER / "image.toml", "k =", "k = -5", "img.toml")
     with pytest.raises(
-        InputError, match=r"img.toml: expected k an integer in \[1, 10000000\], got -5"
+        InputError, match=r"img.toml: expected k an integer in \[1, 100000\], got -5"
     ):
         load_image_config(str(path))
     path = _edited(
@@ -179,7 +179,7 @@ def test_solve_video_with_a_hostile_config_exits_2_in_one_line(tmp_path, capsys)
     argv = ["solve", "video", "--kb", str(kb), "--tracks", str(tracks), "--config", str(config)]
     assert main([*argv, "--out", str(tmp_path / "r.npz")]) == 2
     _, err = capsys.readouterr()
-    assert err.count("\n") == 1 and "c.toml: expected window an integer in [1, 10000]" in err
+    assert err.count("\n") == 1 and "c.toml: expected window an integer in [1, 1000]" in err
     assert not (tmp_path / "r.npz").exists()
 
 

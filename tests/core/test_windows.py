@@ -19,7 +19,7 @@ from core.knowledge.retrieval import Retriever, query_tracks
 from core.solve.config import load_solver_config
 from core.solve.neighbours import retrieve
 from core.solve.video import solve_motion
-from core.solve.windows import WindowedNeighbours, WindowStore
+from core.solve.windows import WindowedNeighbours, WindowStore, window_frames
 
 PFV = load_solver_config("pfv").with_k(512)
 CH5 = load_solver_config("ch5").with_k(512)
@@ -149,3 +149,10 @@ def test_a_streamed_solve_grows_by_its_per_frame_arrays_only(solver_kb, held_out
     one = (peaks[96, 96] - peaks[32, 32]) * 1024 / 64
     print(f"KiB per frame: streamed {streamed:.2f}, one window {one:.2f}")
     assert streamed < 4 and one > 8
+
+
+def test_a_large_k_streams_fewer_frames_at_a_time():
+    assert window_frames(PFV.with_k(4096), 10**9) == 256  # the preset's stream_frames
+    assert window_frames(PFV.with_k(100_000), 10**9) == (256 << 20) // (56 * 100_000) == 47
+    assert window_frames(PFV.with_k(100_000), 1000) == 256  # k is at most the rows
+    assert window_frames(replace(PFV, stream_frames=1), 10**9) == 1
