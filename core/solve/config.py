@@ -78,6 +78,8 @@ class SolverConfig:
 
 
 _COUNT_K = integer(1, checks.MAX_NEIGHBOURS)  # the command line's --k has the same bound
+_KEPT = integer(1, 16_384)  # neighbours kept per frame: each enters the local model
+_KERNEL = integer(1, 4_096)  # neighbours in each evaluation of a kernel energy
 _NFEV = integer(1, 1_000)
 _COMPONENTS = integer(1, 1_000)
 _WEIGHT = number(0.0, 1e6)
@@ -88,7 +90,7 @@ VIDEO_SOLVER_SCHEMA = Table(
         "name": STRING,
         "variant": one_of("ch4", "ch5"),
         "k": _COUNT_K,
-        "k_hat": _COUNT_K,
+        "k_hat": _KEPT,
         "use_olng": BOOLEAN,
         "window": integer(1, 1_000),
         "two_way": BOOLEAN,
@@ -111,7 +113,7 @@ VIDEO_SOLVER_SCHEMA = Table(
         "focal_px": number(1.0, 1e7, "pixels"),
         "scale": number(1e-6, 1e9, "pixels per metre"),
         "camera_sigma": number(0.0, 1e4, "frames"),
-        "kernel_neighbours": _COUNT_K,
+        "kernel_neighbours": _KERNEL,
         "tilt_gate_deg": number(1e-3, 360.0, "degrees"),
         "stream_frames": integer(1, 1_000_000),
     },
@@ -180,9 +182,9 @@ IMAGE_SOLVER_SCHEMA = Table(
         "n_components": _COMPONENTS,
         "max_nfev": _NFEV,
         "camera_max_nfev": _NFEV,
-        "camera_neighbours": _COUNT_K,
+        "camera_neighbours": _KERNEL,
         "search_eps": number(0.0, 1e3),
-        "kernel_neighbours": _COUNT_K,
+        "kernel_neighbours": _KERNEL,
         "check_mirror": BOOLEAN,
         "switch_ratio": number(1e-6, 1e6),
         "tie_ratio": number(1e-6, 1e6),
@@ -255,12 +257,12 @@ ROBUST_IMAGE_SOLVER_SCHEMA = Table(
         "name": STRING,
         "joint_sets": Table(values=STRINGS, non_empty=True),
         "k": _COUNT_K,
-        "k_w": _COUNT_K,
+        "k_w": _KERNEL,
         "merge": one_of("all", "inferred"),
         "n_components": _COMPONENTS,
         "iterations": integer(1, 1_000),
         "search_eps": number(0.0, 1e3),
-        "camera_neighbours": _COUNT_K,
+        "camera_neighbours": _KERNEL,
         "camera_max_nfev": _NFEV,
         "max_iter": _NFEV,
         "final_fit": one_of("energies", "ch6"),

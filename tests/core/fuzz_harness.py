@@ -6,6 +6,7 @@ bound."""
 import contextlib
 import copy
 import json
+import math
 import re
 import resource
 import signal
@@ -514,4 +515,88 @@ def kb_problem(kb) -> str | None:
     nb = r.query(rng.normal(size=(2, len(r.joints), 2)), min(8, r.n_rows))
     if not np.isfinite(nb.distances).all() or (nb.poses >= n).any() or (nb.poses < 0).any():
         return "a retrieval with non-finite distances or poses out of range"
+    return None
+
+
+# --- TOML presets ---------------------------------------------------------------------------
+
+
+def _toml_key(k: object) -> str:
+    k = str(k)
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return {"nan": "nan", "inf": "inf", "-inf": "-inf"}.get(repr(v), repr(v))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    return "{}"  # None: TOML has no null
+
+
+def to_toml_text(obj: object) -> str:
+    """A parsed TOML value written back: top-level keys, then one [table] per dict value (its
+    own dicts inline); anything but a dict at the top is written bare (not TOML)."""
+    if not isinstance(obj, dict):
+        return _toml_value(obj)
+    lines = [
+        f"{_toml_key(k)} = {_toml_value(v)}" for k, v in obj.items() if not isinstance(v, dict)
+    ]
+    for k, v in obj.items():
+        if isinstance(v, dict):
+            lines.append(f"[{_toml_key(k)}]")
+            lines += [f"{_toml_key(a)} = {_toml_value(b)}" for a, b in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _finite(x: object, most: float = 1e12) -> bool:
+    return isinstance(x, bool) or not checks.is_number(x) or (math.isfinite(x) and abs(x) <= most)
+
+
+def solver_config_problem(c) -> str | None:
+    """Why an accepted video-solver config is nonsense, or None: every number finite (within
+    1e12), counts within their bounds, weights >= 0."""
+    from dataclasses import asdict
+
+    d = asdict(c)
+    for k, v in {**d, **d.pop("weights")}.items():
+        if not _finite(v):
+            return f"{k} = {v!r}"
+    if not (1 <= c.k <= checks.MAX_NEIGHBOURS and 1 <= c.k_hat <= checks.MAX_NEIGHBOURS):
+        return f"k {c.k}, k_hat {c.k_hat}"
+    if not (1 <= c.window <= 1000 and 1 <= c.max_nfev <= 1000 and c.stream_frames >= 1):
+        return f"window {c.window}, max_nfev {c.max_nfev}, stream_frames {c.stream_frames}"
+    if min(c.weights.__dict__.values()) < 0 or c.keyframe_weight < 0:
+        return "a negative weight"
+    return None
+
+
+def preset_problem(kind: str, value) -> str | None:
+    """Why an accepted feature-set, skeleton or rig preset is nonsense, or None."""
+    if kind == "features":
+        for name, joints in value.items():
+            if not joints or len(set(joints)) != len(joints):
+                return f"feature set {name} of joints {joints}"
+        return None
+    for preset in value.values():
+        numbers = []
+        if kind == "skeleton":
+            scale = preset.unit_scale
+            numbers = [] if scale == "auto" else [scale]
+            fps = list(preset.fps_overrides.values())
+            if any(not 1 <= f <= 1000 for f in fps):
+                return f"fps overrides {fps}"
+        else:
+            numbers = [x for p in preset.properties.values() for x in p.values()]
+            numbers.append(preset.priority)
+        if not all(_finite(x) for x in numbers):
+            return f"numbers {numbers[:4]}"
     return None

@@ -30,6 +30,7 @@ import os
 import re
 import shutil
 import time
+import tomllib
 from collections import Counter
 from pathlib import Path
 
@@ -45,12 +46,15 @@ from core.formats.markers import read_markers
 from core.formats.openpose import read_openpose
 from core.formats.tracks import Tracks, read_tracks
 from core.ingest.mocap import load_clip, load_library, load_skeleton_presets
+from core.knowledge.features import load_feature_sets
 from core.knowledge.knowledge_base import (
     KBSettings,
     build_knowledge_base,
     load_knowledge_base,
     save_knowledge_base,
 )
+from core.presets import PRESETS_DIR
+from core.retarget.rig_map import load_rig_presets
 from core.solve.image import solve_images
 from core.solve.video import load_solver_config, solve_motion
 
@@ -66,9 +70,12 @@ from .fuzz_harness import (
     mutate_array,
     mutate_json,
     mutate_text,
+    preset_problem,
     result_problem,
+    solver_config_problem,
     text_mutations,
     to_json_text,
+    to_toml_text,
     tracks_problem,
 )
 from .hostile_data import (
@@ -88,11 +95,11 @@ from .hostile_data import (
 
 pytestmark = needs_data
 
-DEFAULT_EXAMPLES = {"CLI paths": 20, "image solve": 12, "video solve": 4}  # default suite
+DEFAULT_EXAMPLES = {"CLI paths": 20, "image solve": 12, "video solve": 4, "TOML presets": 30}
 DEFAULT_READER = 50  # the other formats
 SLOW_EXAMPLES = {"CLI paths": 600, "image solve": 500, "video solve": 250}  # the slow run
 SLOW_READER = 1250
-TIME_BOUND_S = {"CLI paths": 30.0, "video solve": 30.0, "image solve": 10.0}  # per case
+TIME_BOUND_S = {"CLI paths": 30.0, "video solve": 30.0, "image solve": 10.0, "TOML presets": 30.0}
 TIME_BOUND_READER_S = 5.0
 
 F14 = (
@@ -314,6 +321,47 @@ def run_kb(fz: Fuzz, case):
     return (lambda: kb_problem(load_knowledge_base(folder))), (str(folder),)
 
 
+TOML_BASES = {  # kind -> the real preset a case corrupts
+    "solver": PRESETS_DIR / "solver" / "pfv.toml",
+    "features": PRESETS_DIR / "features.toml",
+    "skeleton": PRESETS_DIR / "skeletons" / "cgspeed_daz.toml",
+    "rig": PRESETS_DIR / "rigs" / "mixamo.toml",
+}
+
+
+def run_toml(fz: Fuzz, case):
+    """A real TOML preset (the pfv solver preset, the feature sets, a skeleton family, a rig
+    bone map) with values or text corrupted, read through the one loader; now and then an
+    accepted solver preset also solves a real 12-frame clip."""
+    _, mode, jm, tm, _ = case
+    kind = list(TOML_BASES)[jm[0][1] % len(TOML_BASES)]
+    base = TOML_BASES[kind]
+    folder = fz.case_folder()
+    path = folder / base.name
+    if mode == "text":
+        text = mutate_text(base.read_text(encoding="utf-8"), tm)
+    else:
+        with open(base, "rb") as f:
+            text = to_toml_text(mutate_json(tomllib.load(f), jm))
+    path.write_bytes(text.encode("utf-8", "surrogateescape"))
+
+    def run():
+        if kind == "features":
+            return preset_problem(kind, load_feature_sets(path))
+        if kind == "skeleton":
+            return preset_problem(kind, load_skeleton_presets(folder))
+        if kind == "rig":
+            return preset_problem(kind, load_rig_presets([folder]))
+        config = load_solver_config(str(path))
+        problem = solver_config_problem(config)
+        if problem is None and tm[0][2] % 5 == 0:
+            r = solve_motion(fz.kb, read_tracks(fz.tracks_file), config)
+            problem = result_problem(r.positions, r.rotations, r.residual_px)
+        return problem
+
+    return run, (base.name,)
+
+
 PATH_KINDS = ["file", "file", "file", "folder", "broken link", "missing", "under a file", "device"]
 NUMBER_TEXTS = ["0", "1", "30", "-1", "nan", "inf", "-inf", "1e999", "1e-320", "1e300", "2.5"]
 COMMANDS = {  # command -> (its flags that take numbers, (input, output, second output) names)
@@ -428,6 +476,7 @@ FORMATS = {
         _case("small_kb", ["meta", "meta", "meta text", "array", "array", "array", "folder"]),
         run_kb,
     ),
+    "TOML presets": (_case("tracks", ["toml"] * 3 + ["text"]), run_toml),
     "CLI paths": (cli_cases, run_cli),
     "image solve": (_case("photo", JSON_MODES), run_image_solve),
     "video solve": (_case("known", JSON_MODES), run_video_solve),
