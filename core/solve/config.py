@@ -14,19 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks
 from ..errors import InputError
 from ..presets import (
     BOOLEAN,
-    COUNT,
-    NON_NEGATIVE,
-    NUMBER,
-    POSITIVE,
     PRESETS_DIR,
     STRING,
     STRINGS,
     Table,
     Value,
+    integer,
     load_preset,
+    number,
     one_of,
     read_toml,
 )
@@ -67,6 +66,9 @@ class SolverConfig:
     # Neighbours whose body tilt (the root's up axis from vertical) is far from the previous
     # result's lose weight, exp(-(difference / tilt_gate_deg)^2); None: no gate (the seed).
     tilt_gate_deg: float | None = None
+    # Frames retrieved and kept at a time (core/solve/windows.py): memory is bounded by this, not
+    # by the clip's length (about 0.2 MiB per frame of it at k = 4096); the result is the same.
+    stream_frames: int = 256
 
     def with_k(self, k: int | None) -> "SolverConfig":
         """These settings retrieving ``k`` poses per frame (and keeping at most k); None: as is."""
@@ -75,33 +77,45 @@ class SolverConfig:
         return replace(self, k=k, k_hat=min(self.k_hat, k))
 
 
+_COUNT_K = integer(1, checks.MAX_NEIGHBOURS)  # the command line's --k has the same bound
+_KEPT = integer(1, 16_384)  # neighbours kept per frame: each enters the local model
+_KERNEL = integer(1, 4_096)  # neighbours in each evaluation of a kernel energy
+_NFEV = integer(1, 1_000)
+_COMPONENTS = integer(1, 1_000)
+_WEIGHT = number(0.0, 1e6)
+_TOLERANCE = number(1e-15, 1.0)
+
 VIDEO_SOLVER_SCHEMA = Table(
     keys={
         "name": STRING,
         "variant": one_of("ch4", "ch5"),
-        "k": COUNT,
-        "k_hat": COUNT,
+        "k": _COUNT_K,
+        "k_hat": _KEPT,
         "use_olng": BOOLEAN,
-        "window": COUNT,
+        "window": integer(1, 1_000),
         "two_way": BOOLEAN,
-        "n_components": COUNT,
+        "n_components": _COMPONENTS,
         "control_case": one_of(1, 2),
-        "keyframe_weight": NON_NEGATIVE,
-        "max_nfev": COUNT,
-        "ftol": POSITIVE,
-        "xtol": POSITIVE,
-        "weight_power": POSITIVE,
+        "keyframe_weight": _WEIGHT,
+        "max_nfev": _NFEV,
+        "ftol": _TOLERANCE,
+        "xtol": _TOLERANCE,
+        "weight_power": number(1e-3, 100.0),
         "warm_start": one_of("previous", "best"),
-        "x_scale": Value("'jac' or a number > 0", lambda x: x == "jac" or POSITIVE.accepts(x)),
+        "x_scale": Value(
+            "'jac' or a number in [1e-12, 1e+12]",
+            lambda x: x == "jac" or number(1e-12, 1e12).accepts(x),
+        ),
         "weights": Table(
-            keys={k: NON_NEGATIVE for k in EnergyWeights.__dataclass_fields__},
+            keys={k: _WEIGHT for k in EnergyWeights.__dataclass_fields__},
             required=tuple(EnergyWeights.__dataclass_fields__),
         ),
-        "focal_px": POSITIVE,
-        "scale": POSITIVE,
-        "camera_sigma": NON_NEGATIVE,
-        "kernel_neighbours": COUNT,
-        "tilt_gate_deg": Value("a number > 0 (degrees)", POSITIVE.accepts),
+        "focal_px": number(1.0, 1e7, "pixels"),
+        "scale": number(1e-6, 1e9, "pixels per metre"),
+        "camera_sigma": number(0.0, 1e4, "frames"),
+        "kernel_neighbours": _KERNEL,
+        "tilt_gate_deg": number(1e-3, 360.0, "degrees"),
+        "stream_frames": integer(1, 1_000_000),
     },
     required=("weights",),
 )
@@ -164,20 +178,20 @@ IMAGE_SOLVER_SCHEMA = Table(
     keys={
         "name": STRING,
         "feature_sets": STRINGS,
-        "k": COUNT,
-        "n_components": COUNT,
-        "max_nfev": COUNT,
-        "camera_max_nfev": COUNT,
-        "camera_neighbours": COUNT,
-        "search_eps": NON_NEGATIVE,
-        "kernel_neighbours": COUNT,
+        "k": _COUNT_K,
+        "n_components": _COMPONENTS,
+        "max_nfev": _NFEV,
+        "camera_max_nfev": _NFEV,
+        "camera_neighbours": _KERNEL,
+        "search_eps": number(0.0, 1e3),
+        "kernel_neighbours": _KERNEL,
         "check_mirror": BOOLEAN,
-        "switch_ratio": POSITIVE,
-        "tie_ratio": POSITIVE,
-        "mirror_camera_nfev": COUNT,
-        "alternative_max_nfev": COUNT,
-        "weights": Table(keys={k: NUMBER for k in _IMAGE_WEIGHTS}, required=_IMAGE_WEIGHTS),
-        "joint_dof": Table(values=POSITIVE),
+        "switch_ratio": number(1e-6, 1e6),
+        "tie_ratio": number(1e-6, 1e6),
+        "mirror_camera_nfev": _NFEV,
+        "alternative_max_nfev": _NFEV,
+        "weights": Table(keys={k: _WEIGHT for k in _IMAGE_WEIGHTS}, required=_IMAGE_WEIGHTS),
+        "joint_dof": Table(values=number(1e-3, 1e3)),
     },
     required=("weights",),
 )
@@ -242,19 +256,19 @@ ROBUST_IMAGE_SOLVER_SCHEMA = Table(
     keys={
         "name": STRING,
         "joint_sets": Table(values=STRINGS, non_empty=True),
-        "k": COUNT,
-        "k_w": COUNT,
+        "k": _COUNT_K,
+        "k_w": _KERNEL,
         "merge": one_of("all", "inferred"),
-        "n_components": COUNT,
-        "iterations": COUNT,
-        "search_eps": NON_NEGATIVE,
-        "camera_neighbours": COUNT,
-        "camera_max_nfev": COUNT,
-        "max_iter": COUNT,
+        "n_components": _COMPONENTS,
+        "iterations": integer(1, 1_000),
+        "search_eps": number(0.0, 1e3),
+        "camera_neighbours": _KERNEL,
+        "camera_max_nfev": _NFEV,
+        "max_iter": _NFEV,
         "final_fit": one_of("energies", "ch6"),
-        "unary_sigma": POSITIVE,
-        "outlier_floor": POSITIVE,
-        "weights": Table(keys={k: NUMBER for k in _ROBUST_WEIGHTS}, required=_ROBUST_WEIGHTS),
+        "unary_sigma": number(1e-6, 1e3),
+        "outlier_floor": number(1e-9, 1.0),
+        "weights": Table(keys={k: _WEIGHT for k in _ROBUST_WEIGHTS}, required=_ROBUST_WEIGHTS),
     },
     required=("weights", "joint_sets"),
 )

@@ -28,7 +28,9 @@ import io
 import json
 import os
 import re
+import shutil
 import time
+import tomllib
 from collections import Counter
 from pathlib import Path
 
@@ -47,27 +49,36 @@ from core.formats.markers import read_markers
 from core.formats.openpose import read_openpose
 from core.formats.tracks import Tracks, read_tracks
 from core.ingest.mocap import load_clip, load_library, load_skeleton_presets
+from core.knowledge.features import load_feature_sets
 from core.knowledge.knowledge_base import (
     KBSettings,
     build_knowledge_base,
     load_knowledge_base,
     save_knowledge_base,
 )
+from core.presets import PRESETS_DIR
+from core.retarget.rig_map import load_rig_presets
 from core.solve.image import solve_images
 from core.solve.video import load_solver_config, solve_motion
 
 from .fuzz_harness import (
+    ARRAY_OPS,
     BAD,
     classify,
     clip_problem,
     json_mutations,
+    kb_problem,
     markers_problem,
     memory_bound,
+    mutate_array,
     mutate_json,
     mutate_text,
+    preset_problem,
     result_problem,
+    solver_config_problem,
     text_mutations,
     to_json_text,
+    to_toml_text,
     tracks_problem,
 )
 from .hostile_data import (
@@ -90,11 +101,11 @@ from .hostile_data import (
 
 pytestmark = needs_data
 
-DEFAULT_EXAMPLES = {"CLI paths": 20, "image solve": 12, "video solve": 4}  # default suite
+DEFAULT_EXAMPLES = {"CLI paths": 20, "image solve": 12, "video solve": 4, "TOML presets": 30}
 DEFAULT_READER = 50  # the other formats
 SLOW_EXAMPLES = {"CLI paths": 600, "image solve": 500, "video solve": 250}  # the slow run
 SLOW_READER = 1250
-TIME_BOUND_S = {"CLI paths": 30.0, "video solve": 30.0, "image solve": 10.0}  # per case
+TIME_BOUND_S = {"CLI paths": 30.0, "video solve": 30.0, "image solve": 10.0, "TOML presets": 30.0}
 TIME_BOUND_READER_S = 5.0
 
 F14 = (
@@ -157,6 +168,18 @@ class Fuzz:
     @property
     def kb_folder(self) -> Path:
         return Path(self.kb.meta["folder"])
+
+    @property
+    def small_kb(self) -> Path:
+        """A saved knowledge base of the real walk alone (39 poses, F5 and F14, 90 x 45 degree
+        cameras, 0.4 MB): copied and damaged by each knowledge-base case."""
+        folder = self.folder / "small_kb"
+        if not folder.is_dir():
+            clips, _ = load_library([WALK])
+            settings = KBSettings(az_step=90, el_step=45, features=("F5", "F14"))
+            save_knowledge_base(build_knowledge_base(clips, settings), folder, "digest")
+            self.small_meta = json.loads((folder / "meta.json").read_text())
+        return folder
 
     @staticmethod
     def _photo() -> dict:
@@ -317,6 +340,74 @@ def run_video_solve(fz: Fuzz, case):
     return run, ()  # the solver's own errors are about the tracks, not the file
 
 
+def run_kb(fz: Fuzz, case):
+    """A copy of a real saved knowledge base with its meta.json, one of its arrays or the folder
+    itself damaged, loaded: a clean error naming the file, or a sane knowledge base."""
+    _, mode, jm, tm, _ = case
+    folder = fz.case_folder() / "kb"
+    shutil.copytree(fz.small_kb, folder)
+    meta = folder / "meta.json"
+    if mode == "meta":
+        meta.write_text(to_json_text(mutate_json(fz.small_meta, jm)), encoding="utf-8")
+    elif mode == "meta text":
+        text = mutate_text(meta.read_text(), tm)
+        meta.write_bytes(text.encode("utf-8", "surrogateescape"))
+    elif mode == "array":
+        files = sorted(folder.glob("*.npy"))
+        a = jm[0][1]
+        mutate_array(
+            files[a % len(files)], ARRAY_OPS[a // len(files) % len(ARRAY_OPS)], a, tm[0][3]
+        )
+    else:  # the folder itself is something else
+        shutil.rmtree(folder)
+        kind = PATH_KINDS[jm[0][1] % len(PATH_KINDS)]
+        folder = _cli_path(folder.parent, kind, "kb", None)
+        if kind == "file":
+            folder.write_text("x")
+    return (lambda: kb_problem(load_knowledge_base(folder))), (str(folder),)
+
+
+TOML_BASES = {  # kind -> the real preset a case corrupts
+    "solver": PRESETS_DIR / "solver" / "pfv.toml",
+    "features": PRESETS_DIR / "features.toml",
+    "skeleton": PRESETS_DIR / "skeletons" / "cgspeed_daz.toml",
+    "rig": PRESETS_DIR / "rigs" / "mixamo.toml",
+}
+
+
+def run_toml(fz: Fuzz, case):
+    """A real TOML preset (the pfv solver preset, the feature sets, a skeleton family, a rig
+    bone map) with values or text corrupted, read through the one loader; now and then an
+    accepted solver preset also solves a real 12-frame clip."""
+    _, mode, jm, tm, _ = case
+    kind = list(TOML_BASES)[jm[0][1] % len(TOML_BASES)]
+    base = TOML_BASES[kind]
+    folder = fz.case_folder()
+    path = folder / base.name
+    if mode == "text":
+        text = mutate_text(base.read_text(encoding="utf-8"), tm)
+    else:
+        with open(base, "rb") as f:
+            text = to_toml_text(mutate_json(tomllib.load(f), jm))
+    path.write_bytes(text.encode("utf-8", "surrogateescape"))
+
+    def run():
+        if kind == "features":
+            return preset_problem(kind, load_feature_sets(path))
+        if kind == "skeleton":
+            return preset_problem(kind, load_skeleton_presets(folder))
+        if kind == "rig":
+            return preset_problem(kind, load_rig_presets([folder]))
+        config = load_solver_config(str(path))
+        problem = solver_config_problem(config)
+        if problem is None and tm[0][2] % 5 == 0:
+            r = solve_motion(fz.kb, read_tracks(fz.tracks_file), config)
+            problem = result_problem(r.positions, r.rotations, r.residual_px)
+        return problem
+
+    return run, (base.name,)
+
+
 PATH_KINDS = ["file", "file", "file", "folder", "broken link", "missing", "under a file", "device"]
 NUMBER_TEXTS = ["0", "1", "30", "-1", "nan", "inf", "-inf", "1e999", "1e-320", "1e300", "2.5"]
 COMMANDS = {  # command -> (its flags that take numbers, (input, output, second output) names)
@@ -430,6 +521,11 @@ FORMATS = {
     "DeepMimic": (_case("deepmimic", JSON_MODES), run_deepmimic),
     "BVH": (_case("bvh", ["text"]), run_bvh),
     "ASF/AMC": (_case("amc", ["amc"] * 3 + ["asf"]), run_asf_amc),
+    "knowledge base": (
+        _case("small_kb", ["meta", "meta", "meta text", "array", "array", "array", "folder"]),
+        run_kb,
+    ),
+    "TOML presets": (_case("tracks", ["toml"] * 3 + ["text"]), run_toml),
     "CLI paths": (cli_cases, run_cli),
     "image solve": (_case("photo", JSON_MODES), run_image_solve),
     "video solve": (_case("known", JSON_MODES), run_video_solve),
