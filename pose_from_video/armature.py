@@ -16,6 +16,7 @@ moves with ``foreach_get`` / ``foreach_set``; the scene-time helpers (``fps_from
 import bpy
 import numpy as np
 
+from ..core import checks
 from ..core.body import quaternion as quat
 from ..core.errors import InputError
 from ..core.solve.result import SolveResult
@@ -296,28 +297,80 @@ def result_summary(obj: bpy.types.Object) -> dict:
 
 
 def result_from_armature(obj: bpy.types.Object) -> SolveResult:
-    """The SolveResult stored on a result armature (as solved, not as edited since)."""
+    """The SolveResult stored on a result armature (as solved, not as edited since).
+
+    InputError naming the object and its property when the stored arrays are not what
+    ``create_result_armature`` writes: each of its shape, F frames of J joints alike, finite
+    (residuals may be NaN) and within ``checks.MAX_METRES``; J names and parents; 1-1000 fps.
+    """
     if not is_result_armature(obj):
         raise InputError(
             f"expected an armature made by Pose from Video, got {obj.name if obj else None!r}"
         )
-    stored = obj[ARRAYS_KEY]
-    shapes = stored["shapes"].to_dict()
-    arrays = {k: np.array(stored[k], dtype=np.float64).reshape(shapes[k]) for k in _RESULT_ARRAYS}
-    return SolveResult(
-        **arrays,
-        joint_names=tuple(stored["joint_names"]),
-        parents=np.array(stored["parents"], dtype=np.int64),
-        fps=float(stored["fps"]),
-        seconds={},
-    )
+    what = f"object {obj.name!r} property {ARRAYS_KEY!r}"
+    try:
+        stored = obj[ARRAYS_KEY]
+        shapes = stored["shapes"].to_dict()
+        arrays = {k: _stored_array(stored, shapes, k, what) for k in _RESULT_ARRAYS}
+        names = tuple(str(n) for n in stored["joint_names"])
+        parents = np.array(stored["parents"], dtype=np.int64)
+        fps = checks.fps_number(stored["fps"], f"{what} 'fps'")
+    except (KeyError, TypeError, AttributeError) as e:
+        raise InputError(
+            f"expected {what} as a stored result, got {type(e).__name__}: {e}"
+        ) from None
+    n_frames, n_joints = arrays["positions"].shape[:2] if arrays["positions"].ndim == 3 else (0, 0)
+    expected = {
+        "positions": (n_frames, n_joints, 3),
+        "rotations": (n_frames, n_joints, 4),
+        "root_relative": (n_frames, n_joints, 3),
+        "normalised": (n_frames, n_joints, 3),
+        "root_trajectory": (n_frames, 3),
+        "offsets": (n_joints, 3),
+        "residual_px": (n_frames,),
+        "camera": (n_frames, 5),
+    }
+    for k, shape in expected.items():
+        if arrays[k].shape != shape or n_frames < 1:
+            raise InputError(f"expected {what} {k!r} of shape {shape}, got {arrays[k].shape}")
+    if len(names) != n_joints or parents.shape != (n_joints,):
+        raise InputError(
+            f"expected {what} 'joint_names' and 'parents' of {n_joints} joints, got "
+            f"{len(names)} and {parents.shape}"
+        )
+    return SolveResult(**arrays, joint_names=names, parents=parents, fps=fps, seconds={})
+
+
+def _stored_array(stored, shapes: dict, key: str, what: str) -> np.ndarray:
+    """One stored array reshaped, its numbers finite (residuals may be NaN) and in metres'
+    range."""
+    try:
+        a = np.array(stored[key], dtype=np.float64).reshape(shapes[key])
+    except ValueError as e:
+        raise InputError(f"expected {what} {key!r} as numbers of its shape, got {e}") from None
+    if key == "residual_px":  # NaN where nothing was tracked
+        checks.finite_array(np.where(np.isnan(a), 0.0, a), f"{what} {key!r}", checks.MAX_PIXELS)
+        return a
+    return checks.finite_array(a, f"{what} {key!r}", checks.MAX_METRES)
 
 
 def residual_frames(obj: bpy.types.Object) -> tuple[np.ndarray, np.ndarray]:
-    """Scene frames (F,) of a result armature's keys and their residuals (F,) in pixels."""
+    """Scene frames (F,) of a result armature's keys and their residuals (F,) in pixels;
+    InputError when the stored summary's first frame or step is not a finite number (a
+    positive step)."""
+    what = f"object {obj.name!r} property {RESULT_KEY!r}"
     summary = obj[RESULT_KEY]
-    residual = np.array(obj[ARRAYS_KEY]["residual_px"], dtype=np.float64)
-    frames = summary["frame_start"] + summary["frame_step"] * np.arange(len(residual))
+    try:
+        start = checks.finite_number(summary.get("frame_start"), f"{what} 'frame_start'", -1e6, 1e6)
+        step = checks.finite_number(summary.get("frame_step"), f"{what} 'frame_step'", 1e-6, 1e6)
+        residual = np.array(obj[ARRAYS_KEY]["residual_px"], dtype=np.float64).ravel()
+    except (KeyError, TypeError, AttributeError, ValueError) as e:
+        if isinstance(e, InputError):
+            raise
+        raise InputError(
+            f"expected {what} as a stored result, got {type(e).__name__}: {e}"
+        ) from None
+    frames = start + step * np.arange(len(residual))
     return frames, residual
 
 

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ..core.errors import InputError
+from .reports import last_line
 
 PROG = "pose_from_video"
 """The command's name, in its usage and at the start of each progress line."""
@@ -48,8 +49,6 @@ def run_operator(operator, **kwargs) -> None:
     try:
         done = operator(**kwargs)
     except RuntimeError as e:
-        lines = [line for line in str(e).strip().splitlines() if line.strip()]
-        reason = lines[-1] if lines else type(e).__name__
-        raise InputError(reason.removeprefix("Error: ")) from None
+        raise InputError(last_line(e)) from None
     if done != {"FINISHED"}:
         raise InputError(f"expected {operator.idname_py()} to finish, got {sorted(done)}")

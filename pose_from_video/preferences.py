@@ -6,6 +6,8 @@ from pathlib import Path
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
+from ..core.checks import output_folder
+from ..core.errors import InputError
 from . import paths
 
 SOLVER_PRESETS = (
@@ -70,8 +72,17 @@ def mocap_dirs(prefs: PoseFromVideoPreferences) -> list[Path]:
     return [Path(bpy.path.abspath(part.strip())) for part in parts if part.strip()]
 
 
-def kb_cache_dir(prefs: PoseFromVideoPreferences) -> Path:
-    """The knowledge-base cache folder, created if missing."""
+def kb_cache_dir(prefs: PoseFromVideoPreferences, create: bool = True) -> Path:
+    """The knowledge-base cache folder, created if missing (``create``); InputError if it is a
+    file or cannot be made (``checks.output_folder``), checked without ``create`` too."""
     folder = Path(bpy.path.abspath(prefs.kb_cache_dir or paths.default_kb_cache_dir()))
-    folder.mkdir(parents=True, exist_ok=True)
+    output_folder(folder, "knowledge-base cache")
+    if create:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise InputError(
+                f"{folder}: expected a knowledge-base cache folder it can make, got "
+                f"{e.strerror or e}"
+            ) from None
     return folder

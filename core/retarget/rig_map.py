@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..body.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
+from ..checks import show
 from ..errors import InputError
 from ..presets import (
     INTEGER,
@@ -152,9 +153,9 @@ def save_rig_preset(bone_map: BoneMap, path: Path, name: str, description: str =
     The detection list is the map's hips and limb bones, so the preset recognises this rig.
     """
     path = Path(path)
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", name) or set(name) == {"."}:
         raise InputError(
-            f"expected a preset name of letters, digits, '_', '-' or '.', got {name!r}"
+            f"expected a preset name of 1 to 64 letters, digits, '_', '-' or '.', got {show(name)}"
         )
     if not bone_map.bones:
         raise InputError("expected a bone map with at least one mapped bone, got none")

@@ -13,6 +13,7 @@ whose other keys stay as they were.
 import bpy
 import numpy as np
 
+from ...core import checks
 from ...core.errors import InputError
 from ...core.knowledge.knowledge_base import KnowledgeBase
 from ...core.solve.image import ImagePose
@@ -67,7 +68,12 @@ def place_joint(
 ) -> bpy.types.MovieTrackingMarker:
     """A marker of joint ``name`` at a clip frame, at normalised clip coordinates ``co``
     ((0, 0) bottom-left, (1, 1) top-right); the track is made if missing, other frames' markers
-    are kept. ``mute`` marks the joint as skipped at this frame."""
+    are kept. ``mute`` marks the joint as skipped at this frame. InputError for a position that
+    is not finite or more than one frame size outside the frame (``checks.finite_number``)."""
+    co = [
+        checks.finite_number(c, f"the {name} marker's {a} (normalised)", -1.0, 2.0)
+        for a, c in zip("xy", co, strict=True)
+    ]
     tracks = clip.tracking.tracks
     track = tracks.get(name) or tracks.new(name=name, frame=clip_frame)
     marker = track.markers.insert_frame(clip_frame, co=(float(co[0]), float(co[1])))

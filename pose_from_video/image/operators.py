@@ -74,7 +74,11 @@ class POSE_FROM_VIDEO_OT_image_place_joint(bpy.types.Operator):
         if name is None:
             self.report({"WARNING"}, "Every joint is placed or skipped at this frame")
             return {"CANCELLED"}
-        bridge.place_joint(clip, name, frame, self.location)
+        try:
+            bridge.place_joint(clip, name, frame, self.location)
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
         self.report({"INFO"}, f"Placed {name}; {guidance(context)}")
         return {"FINISHED"}
 

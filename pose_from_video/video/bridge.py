@@ -8,11 +8,14 @@ result armature itself (a SolveResult as an armature and an action) is ``armatur
 """
 
 import json
+import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import bpy
 import numpy as np
 
+from ...core import checks
 from ...core.body.canonical import CANONICAL_JOINTS, canonical_rest_skeleton
 from ...core.body.projection import camera_axes
 from ...core.errors import InputError
@@ -177,20 +180,28 @@ def known_3d_of_clip(
     clip: bpy.types.MovieClip, n_frames: int
 ) -> tuple[tuple[int, ...], np.ndarray | None]:
     """The clip's known 3D poses inside its first ``n_frames`` frames: (frames, (n, 19, 3)
-    metres) or ((), None). A property that is not valid JSON of that shape is an input error."""
+    metres) or ((), None). A property that is not JSON of that shape (whole frames, finite
+    metres within ``checks.MAX_METRES``, one pose per frame) is an input error."""
     text = clip.get(KNOWN_3D_PROP)
     if not text:
         return (), None
+    what = f"clip {clip.name!r} property {KNOWN_3D_PROP!r}"
     try:
-        d = json.loads(text)
-        frames = [int(f) for f in d["frames"]]
-        points = np.asarray(d["points"], dtype=np.float64)
-    except (TypeError, ValueError, KeyError) as e:
+        d = json.loads(text) if isinstance(text, str) else None
+    except (ValueError, RecursionError) as e:
+        raise InputError(f"expected {what} as JSON, got {type(e).__name__}: {e}") from None
+    if not isinstance(d, dict) or not isinstance(d.get("frames"), list):
         raise InputError(
-            f"expected clip {clip.name!r} property {KNOWN_3D_PROP!r} as JSON with 'frames' and "
-            f"'points', got {e}"
-        ) from None
-    keep = [i for i, f in enumerate(frames) if 0 <= f < n_frames]
+            f"expected {what} as JSON with 'frames' and 'points', got {checks.show(d)}"
+        )
+    frames = [checks.bounded_int(f, f"{what} frames", 0, checks.MAX_FRAMES) for f in d["frames"]]
+    points = checks.number_array(d.get("points"), f"{what} points (metres)", checks.MAX_METRES)
+    if points.shape != (len(frames), len(CANONICAL_JOINTS), 3):
+        raise InputError(
+            f"expected {what} points of shape ({len(frames)}, {len(CANONICAL_JOINTS)}, 3), got "
+            f"{points.shape}"
+        )
+    keep = [i for i, f in enumerate(frames) if f < n_frames]
     if not keep:
         return (), None
     return tuple(frames[i] for i in keep), points[keep]
@@ -579,6 +590,32 @@ def _marker_shape_of(track: bpy.types.MovieTrackingTrack):
     marker = track.markers[0]
     corners = np.array([c for corner in marker.pattern_corners for c in corner], np.float32)
     return corners, np.array(marker.search_min, np.float32), np.array(marker.search_max, np.float32)
+
+
+def check_clip_file(clip: bpy.types.MovieClip) -> None:
+    """InputError unless the clip's movie file, or every image of its sequence, is a readable
+    file on disk: Blender's tracker reads the frames, and crashes on one that is missing."""
+    first = Path(bpy.path.abspath(clip.filepath, library=clip.library))
+    files = [first]
+    if clip.source == "SEQUENCE":
+        files = _sequence_files(first, int(clip.frame_duration))
+    for path in files:
+        problem = checks.file_problem(path)
+        if problem:
+            raise InputError(
+                f"{path}: expected the file of clip {clip.name!r} (a frame to track), got {problem}"
+            )
+
+
+def _sequence_files(first: Path, n_frames: int) -> list[Path]:
+    """The images of a sequence starting at ``first`` (frame_0001.png: its number's last digits
+    count up), ``n_frames`` of them."""
+    match = re.search(r"(\d+)(?=\D*$)", first.name)
+    if match is None:
+        return [first]
+    digits, start = match.group(1), int(match.group(1))
+    head, tail = first.name[: match.start()], first.name[match.end() :]
+    return [first.with_name(f"{head}{start + i:0{len(digits)}d}{tail}") for i in range(n_frames)]
 
 
 def _clip_size(clip: bpy.types.MovieClip) -> tuple[int, int]:

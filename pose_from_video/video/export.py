@@ -14,7 +14,9 @@ from bpy.props import StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from ...core.errors import InputError
+from ...core.outputs import outputs
 from .. import armature
+from ..reports import run_exporter
 
 FBX_ARMATURE_OPTIONS = {
     "use_selection": True,
@@ -57,9 +59,13 @@ class POSE_FROM_VIDEO_OT_export_bvh(_ResultExport, bpy.types.Operator):
         obj = _active_result(context)
         try:
             result = armature.result_from_armature(obj)
-            result.save_bvh(self.filepath)
-        except (InputError, OSError) as e:
+            with outputs([bpy.path.abspath(self.filepath)], "BVH") as (tmp,):
+                result.save_bvh(tmp)
+        except InputError as e:
             self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        except OSError as e:
+            self.report({"ERROR"}, f"{self.filepath}: expected to write the BVH file, got {e}")
             return {"CANCELLED"}
         self.report({"INFO"}, f"Wrote {len(result.rotations)} frames to {self.filepath}")
         return {"FINISHED"}
@@ -84,22 +90,32 @@ class POSE_FROM_VIDEO_OT_export_fbx(_ResultExport, bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         obj = _active_result(context)
-        frames, _ = armature.residual_frames(obj)
-        scene = context.scene
-        before = scene.frame_start, scene.frame_end
-        # The exporter bakes the scene's frame range: make it the result's for the export.
-        scene.frame_start = math.floor(frames[0])
-        scene.frame_end = math.ceil(frames[-1])
         try:
-            with context.temp_override(selected_objects=[obj], active_object=obj, object=obj):
-                done = bpy.ops.export_scene.fbx(filepath=self.filepath, **FBX_ARMATURE_OPTIONS)
-        finally:
-            scene.frame_start, scene.frame_end = before
-        if done != {"FINISHED"}:
-            self.report({"ERROR"}, f"The FBX exporter did not finish writing {self.filepath}")
+            with outputs([bpy.path.abspath(self.filepath)], "FBX") as (tmp,):
+                export_fbx(context, obj, tmp, shown=self.filepath)
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         self.report({"INFO"}, f"Wrote '{obj.name}' to {self.filepath}")
         return {"FINISHED"}
+
+
+def export_fbx(context: bpy.types.Context, obj: bpy.types.Object, path, shown=None) -> None:
+    """Write the result armature ``obj`` and its action, baked over the result's frames, to
+    ``path`` with Blender's FBX exporter; InputError (one line, naming ``shown``, default
+    ``path``) if it fails. The scene's frame range is the result's during the export and
+    restored after."""
+    frames, _ = armature.residual_frames(obj)
+    scene = context.scene
+    before = scene.frame_start, scene.frame_end
+    # The exporter bakes the scene's frame range: make it the result's for the export.
+    scene.frame_start = math.floor(frames[0])
+    scene.frame_end = math.ceil(frames[-1])
+    try:
+        with context.temp_override(selected_objects=[obj], active_object=obj, object=obj):
+            run_exporter(bpy.ops.export_scene.fbx, path, shown, **FBX_ARMATURE_OPTIONS)
+    finally:
+        scene.frame_start, scene.frame_end = before
 
 
 CLASSES = (POSE_FROM_VIDEO_OT_export_bvh, POSE_FROM_VIDEO_OT_export_fbx)

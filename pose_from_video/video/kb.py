@@ -44,9 +44,12 @@ def kb_settings(tracked=()) -> KBSettings:
     return settings
 
 
-def kb_location(context: bpy.types.Context, tracked=()) -> tuple[list[Path], Path, KBSettings]:
+def kb_location(
+    context: bpy.types.Context, tracked=(), create: bool = True
+) -> tuple[list[Path], Path, KBSettings]:
     """(MoCap folders, cache subfolder, settings) from the preferences for a clip tracking the
-    ``tracked`` joints (:func:`kb_settings`); InputError if unset."""
+    ``tracked`` joints (:func:`kb_settings`); InputError if unset or if the cache folder is no
+    folder. The cache folder is made unless ``create`` is False (polls and panels)."""
     prefs = preferences.get(context)
     if prefs is None:
         raise InputError(
@@ -60,7 +63,8 @@ def kb_location(context: bpy.types.Context, tracked=()) -> tuple[list[Path], Pat
             "(Preferences > Add-ons > Pose from Video > MoCap Libraries)"
         )
     settings = kb_settings(tracked)
-    return dirs, kb_folder(preferences.kb_cache_dir(prefs), dirs, settings), settings
+    cache = preferences.kb_cache_dir(prefs, create=create)
+    return dirs, kb_folder(cache, dirs, settings), settings
 
 
 def kb_folder(cache_dir: Path, mocap_dirs: list[Path], settings: KBSettings) -> Path:
@@ -91,11 +95,22 @@ def knowledge_base(
     with _LOCK:
         if not refresh and folder in _LOADED:
             return _LOADED[folder]
-        if mocap_dirs is None:
-            kb = load_knowledge_base(folder)
-            built, skipped = False, kb.meta.get("skipped", [])
-        else:
-            kb, built, skipped = load_or_build(mocap_dirs, folder, settings, progress=progress)
+        try:
+            if mocap_dirs is None:
+                kb = load_knowledge_base(folder)
+                built, skipped = False, kb.meta.get("skipped", [])
+            else:
+                kb, built, skipped = load_or_build(mocap_dirs, folder, settings, progress=progress)
+        except InputError:
+            raise
+        except (ValueError, TypeError, KeyError, AttributeError, IndexError, OSError) as e:
+            # core's loader refuses most corrupt folders itself; what it misses (a meta.json
+            # that is no JSON object, say) is still one line here, not a traceback
+            cache = "" if mocap_dirs is None else " (a corrupt cache: delete it to rebuild)"
+            raise InputError(
+                f"{folder}: expected a knowledge base saved by Pose from Video{cache}, got "
+                f"{type(e).__name__}: {e}"
+            ) from None
         _LOADED[folder] = kb
         _STATUS[folder] = {
             "n_poses": int(kb.n_poses),
@@ -109,9 +124,9 @@ def knowledge_base(
 def status(context: bpy.types.Context) -> str:
     """One line for the panel: the knowledge base's state for the current preferences."""
     try:
-        _, folder, _ = kb_location(context)
-    except InputError:
-        return "No MoCap library set in the preferences"
+        _, folder, _ = kb_location(context, create=False)
+    except InputError as e:
+        return str(e)
     info = _STATUS.get(folder)
     if info is not None:
         return f"{info['n_poses']} poses, {info['n_clips']} clips, {len(info['skipped'])} skipped"
@@ -120,13 +135,23 @@ def status(context: bpy.types.Context) -> str:
     return "Not built yet"
 
 
-def is_available(context: bpy.types.Context) -> bool:
-    """Whether a knowledge base can be had: in memory, or a library is set to build one from."""
+def kb_problem(context: bpy.types.Context) -> str | None:
+    """Why no knowledge base can be had (no library set, a cache path that is a file), else
+    None. Creates nothing: for polls and panels."""
     try:
-        kb_location(context)
-    except InputError:
-        return False
-    return True
+        kb_location(context, create=False)
+    except InputError as e:
+        return str(e)
+    return None
+
+
+def poll_kb(cls, context: bpy.types.Context) -> bool:
+    """``poll`` of an operator that needs the knowledge base: False with the reason as the
+    operator's poll message."""
+    problem = kb_problem(context)
+    if problem is not None:
+        cls.poll_message_set(problem)
+    return problem is None
 
 
 def forget() -> None:
@@ -145,10 +170,7 @@ class POSE_FROM_VIDEO_OT_build_kb(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        if not is_available(context):
-            cls.poll_message_set("Set the MoCap library folder in the add-on's preferences")
-            return False
-        return True
+        return poll_kb(cls, context)
 
     def prepare(self, context: bpy.types.Context):
         dirs, folder, settings = kb_location(context)

@@ -112,6 +112,11 @@ class POSE_FROM_VIDEO_OT_track(bpy.types.Operator):
         if not 0 <= first < self.clip.frame_duration:
             self.report({"ERROR"}, f"Frame {context.scene.frame_current} is outside the clip")
             return False
+        try:
+            bridge.check_clip_file(self.clip)
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
+            return False
         last = 0 if self.backwards else self.clip.frame_duration - 1
         self.total = abs(last - first)
         self.done = 0

@@ -76,9 +76,8 @@ def prior_track_request(context: bpy.types.Context, clip: bpy.types.MovieClip) -
             f"expected every joint marker placed on frame {context.scene.frame_current} "
             f"(the tracker starts there), got none for {missing}"
         )
+    bridge.check_clip_file(clip)
     video = Path(bpy.path.abspath(clip.filepath))
-    if not video.is_file():
-        raise InputError(f"expected the clip's file on disk, got {str(video)!r}")
     return PriorTrackRequest(
         video=video,
         clip_name=clip.name,

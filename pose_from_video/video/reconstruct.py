@@ -174,10 +174,7 @@ class POSE_FROM_VIDEO_OT_reconstruct(_SolveOperator, bpy.types.Operator):
         if not bridge.joint_tracks(clip):
             cls.poll_message_set("Add tracks named with canonical joint names (e.g. head)")
             return False
-        if not kb.is_available(context):
-            cls.poll_message_set("Set the MoCap library folder in the add-on's preferences")
-            return False
-        return True
+        return kb.poll_kb(cls, context)
 
     def request(self, context: bpy.types.Context) -> SolveRequest:
         return solve_request(context, clip_from_context(context))
@@ -207,10 +204,7 @@ class POSE_FROM_VIDEO_OT_resolve(_SolveOperator, bpy.types.Operator):
             name = armature.result_summary(obj).get("clip")
             cls.poll_message_set(f"The result's Movie Clip '{name}' is not in this file")
             return False
-        if not kb.is_available(context):
-            cls.poll_message_set("Set the MoCap library folder in the add-on's preferences")
-            return False
-        return True
+        return kb.poll_kb(cls, context)
 
     def request(self, context: bpy.types.Context) -> SolveRequest:
         return solve_request(context, source_clip(context.active_object), preset=self.preset)

@@ -1,0 +1,31 @@
+"""Blender's errors as one line: what an operator's ``RuntimeError`` comes down to, and an
+exporter run onto a path whose failure is one ``InputError`` naming that path.
+
+An operator called through ``bpy.ops`` that reports an error, or raises, gives a RuntimeError
+whose text may hold a whole Python traceback (Blender's own exporters print theirs) and end in
+``Location: .../bpy/ops.py:109``. The add-on's operators and the batch commands show one line
+instead: the last line of the traceback, the exception itself.
+"""
+
+from ..core.errors import InputError
+
+
+def last_line(error: BaseException) -> str:
+    """The last non-empty line of ``error``'s text, without Blender's ``Location:`` lines and
+    its ``Error: `` prefix; the error's type when it has no text."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    lines = [line for line in lines if not line.startswith("Location:")]
+    return lines[-1].removeprefix("Error: ") if lines else type(error).__name__
+
+
+def run_exporter(operator, path, shown=None, **options) -> None:
+    """Run the exporter ``operator`` (e.g. ``bpy.ops.export_scene.fbx``) onto ``path`` with
+    ``options``; InputError naming ``shown`` (default ``path``) if it fails or does not finish."""
+    shown = path if shown is None else shown
+    name = operator.idname_py()
+    try:
+        done = operator(filepath=str(path), **options)
+    except RuntimeError as e:
+        raise InputError(f"{shown}: expected {name} to write it, got {last_line(e)}") from None
+    if done != {"FINISHED"}:
+        raise InputError(f"{shown}: expected {name} to finish, got {sorted(done)}")
