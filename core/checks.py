@@ -235,9 +235,15 @@ def output_file(path: str | os.PathLike, what: str) -> Path:
     """``path`` as a Path if a file can be written there: not a folder, in an existing writable
     folder (its parent, not a file)."""
     path = Path(path)
-    if path.is_dir():
+    try:
+        is_dir, exists, is_file = path.is_dir(), path.exists(), path.is_file()
+    except OSError as e:  # a name too long for the file system
+        raise InputError(
+            f"{path}: expected a path for the {what} file, got {e.strerror or e}"
+        ) from None
+    if is_dir:
         raise InputError(f"{path}: expected a path for the {what} file, got a folder")
-    if path.exists() and not path.is_file():
+    if exists and not is_file:
         raise InputError(f"{path}: expected a path for the {what} file, got a device or pipe")
     _writable_folder(path, path.parent, what)
     return path

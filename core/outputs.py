@@ -51,9 +51,14 @@ def outputs(
 
 
 def _reserve(path: Path) -> Path:
-    fd, name = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}"
-    )
+    try:
+        fd, name = tempfile.mkstemp(
+            dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}"
+        )
+    except OSError as e:  # a name too long for the file system, a full disk
+        raise InputError(
+            f"{path}: expected a file name the folder can take, got {e.strerror or e}"
+        ) from None
     os.close(fd)
     return Path(name)
 

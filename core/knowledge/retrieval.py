@@ -34,6 +34,7 @@ Feature sets, the per-frame choice among them and their basis belong to ``featur
 ``features`` {name: (N*C, 2F)} and ``normalisation``.
 """
 
+import contextlib
 import os
 import pickle
 from collections.abc import Iterable
@@ -467,15 +468,19 @@ def cached_retriever(
         try:
             return Retriever.load_tree(kb, path, feature_set, workers=workers)
         except (InputError, pickle.UnpicklingError, EOFError, OSError):
-            path.unlink()  # stale or truncated: rebuilt below
+            with contextlib.suppress(OSError):
+                path.unlink()  # stale or truncated: rebuilt below
     r = Retriever(kb, feature_set, leafsize=leafsize, workers=workers)
     if save:
         tmp = path.with_name(path.name + ".tmp")
         try:
             r.save_tree(tmp)
             os.replace(tmp, path)
+        except OSError:
+            pass  # only a cache: a read-only or full folder keeps the tree in memory
         finally:
-            tmp.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
     return r
 
 

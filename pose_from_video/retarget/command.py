@@ -18,14 +18,15 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-import addon_utils
 import bpy
 
 from ...core.errors import InputError
+from ...core.outputs import outputs
 from ...core.retarget.transfer import RetargetConfig, retarget
 from .. import armature
-from ..batch import existing_path, output_path, run_operator, say
-from ..video.export import FBX_ARMATURE_OPTIONS
+from ..batch import existing_path, output_path, run_operator, save_blend, say
+from ..reports import captured_stderr, run_exporter
+from ..video.export import FBX_ARMATURE_OPTIONS, ensure_fbx_exporter
 from . import bake, bridge
 
 
@@ -89,7 +90,7 @@ def check(args: argparse.Namespace) -> Request:
         result_path, result_name = existing_path(args.result, "--result .npz"), ""
     else:
         result_path, result_name = split_blend_path(args.result, "--result", False)
-    out = output_path(args.out, ".blend file", ".blend")
+    out = output_path(args.out, ".blend", ".blend")
     if out in (rig_path.resolve(), result_path.resolve()):
         raise InputError(f"expected --out other than the input files, got {args.out!r}")
     config = RetargetConfig(
@@ -97,19 +98,22 @@ def check(args: argparse.Namespace) -> Request:
         in_place=args.in_place,
         foot_lock=not args.no_foot_lock,
     )
-    fbx = output_path(args.fbx, "FBX file", ".fbx")
+    fbx = output_path(args.fbx, "FBX", ".fbx")
     return Request(rig_path, rig_name, result_path, result_name, out, fbx, args.preset, config)
 
 
 def run(request: Request) -> dict:
-    """Rig .blend + result -> new action -> OUT.blend (+ FBX); the summary."""
+    """Rig .blend + result -> new action -> OUT.blend (+ FBX), both or neither; the summary."""
     run_operator(bpy.ops.wm.open_mainfile, filepath=str(request.rig_path), load_ui=False)
     report = _retarget(request)
-    if request.fbx is not None:
-        _export_fbx(bpy.data.objects[report["armature"]], request.fbx)
-        say(f"wrote {request.fbx}")
-    run_operator(bpy.ops.wm.save_as_mainfile, filepath=str(request.out), copy=True)
-    say(f"wrote {request.out}")
+    with outputs([request.out, request.fbx], "output") as (out, fbx):
+        if fbx is not None:
+            with captured_stderr():
+                _export_fbx(bpy.data.objects[report["armature"]], fbx, request.fbx)
+        save_blend(out, shown=request.out)
+    for path in (request.fbx, request.out):
+        if path is not None:
+            say(f"wrote {path}")
     return {"out": str(request.out), "fbx": str(request.fbx) if request.fbx else None, **report}
 
 
@@ -188,15 +192,13 @@ def _source_from_blend(path: Path, name: str) -> bridge.SourceMotion:
     return source
 
 
-def _export_fbx(obj: bpy.types.Object, path: Path) -> None:
-    """The armature and its new action as FBX (the scene's frame range covers the action)."""
-    if not hasattr(bpy.ops.export_scene, "fbx"):
-        addon_utils.enable("io_scene_fbx", default_set=False)
-    if not hasattr(bpy.ops.export_scene, "fbx"):
-        raise InputError("expected Blender's bundled FBX exporter, got none (io_scene_fbx)")
+def _export_fbx(obj: bpy.types.Object, path: Path, shown: Path) -> None:
+    """The armature and its new action as FBX (the scene's frame range covers the action);
+    InputError naming ``shown`` if the exporter fails."""
+    ensure_fbx_exporter()
     view_layer = bpy.context.view_layer
     for o in view_layer.objects:
         o.select_set(o == obj)
     view_layer.objects.active = obj
     with bpy.context.temp_override(selected_objects=[obj], active_object=obj, object=obj):
-        run_operator(bpy.ops.export_scene.fbx, filepath=str(path), **FBX_ARMATURE_OPTIONS)
+        run_exporter(bpy.ops.export_scene.fbx, path, shown, **FBX_ARMATURE_OPTIONS)

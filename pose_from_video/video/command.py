@@ -32,12 +32,14 @@ from ...core.errors import InputError
 from ...core.formats.markers import Markers, read_markers
 from ...core.formats.tracks import Tracks, read_tracks
 from ...core.knowledge.knowledge_base import KBSettings
+from ...core.outputs import outputs
 from ...core.solve.config import SolverConfig, load_solver_config
 from .. import armature, paths
-from ..batch import existing_path, output_path, run_operator, say
+from ..batch import existing_path, output_path, run_operator, save_blend, say
 from ..jobs import Progress
 from ..preferences import SOLVER_PRESETS
-from . import bridge, kb, prior_tracking, reconstruct
+from ..reports import captured_stderr
+from . import bridge, export, kb, prior_tracking, reconstruct
 
 
 def add_parser(subparsers) -> None:
@@ -132,9 +134,9 @@ def check(args: argparse.Namespace) -> Request:
         kb=kb_path,
         mocap=[existing_path(d, "MoCap", folder=True) for d in args.mocap or ()],
         kb_cache=Path(args.kb_cache) if args.kb_cache else None,
-        out=output_path(args.out, ".blend file", ".blend"),
-        bvh=output_path(args.bvh, "BVH file", ".bvh"),
-        fbx=output_path(args.fbx, "FBX file", ".fbx"),
+        out=output_path(args.out, ".blend", ".blend"),
+        bvh=output_path(args.bvh, "BVH", ".bvh"),
+        fbx=output_path(args.fbx, "FBX", ".fbx"),
         config=load_solver_config(args.preset).with_k(args.k),
         tracks=read_tracks(tracks) if tracks else None,
         markers=read_markers(markers) if markers else None,
@@ -164,13 +166,29 @@ def run(request: Request) -> dict:
     reconstruct.make_active(context, obj)
     summary = armature.result_summary(obj)
     say(f"'{obj.name}': mean residual {summary['mean_residual_px']:.2f} px")
-    for path, operator in ((request.bvh, "export_bvh"), (request.fbx, "export_fbx")):
-        if path is not None:
-            run_operator(getattr(bpy.ops.pose_from_video, operator), filepath=str(path))
-            say(f"wrote {path}")
-    run_operator(bpy.ops.wm.save_as_mainfile, filepath=str(request.out))
-    say(f"wrote {request.out}")
+    write_outputs(context, obj, request)
     return _report(request, obj.name, summary, tracks, config)
+
+
+def write_outputs(context: bpy.types.Context, obj: bpy.types.Object, request: Request) -> None:
+    """The BVH, the FBX and the .blend, all or none (``core.outputs``: each written to a
+    temporary file beside it, renamed into place when every one is written); InputError naming
+    the output that failed."""
+    finals = (request.out, request.bvh, request.fbx)
+    with outputs(finals, "output") as (out, bvh, fbx):
+        if bvh is not None:
+            try:
+                armature.result_from_armature(obj).save_bvh(bvh)
+            except OSError as e:
+                raise InputError(f"{request.bvh}: expected to write the BVH, got {e}") from None
+        if fbx is not None:
+            export.ensure_fbx_exporter()
+            with captured_stderr():
+                export.export_fbx(context, obj, fbx, shown=request.fbx)
+        save_blend(out, shown=request.out)
+    for path in finals:
+        if path is not None:
+            say(f"wrote {path}")
 
 
 def _report(

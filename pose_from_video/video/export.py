@@ -9,6 +9,7 @@ as it plays in the scene, edits included.
 
 import math
 
+import addon_utils
 import bpy
 from bpy.props import StringProperty
 from bpy_extras.io_utils import ExportHelper
@@ -98,6 +99,15 @@ class POSE_FROM_VIDEO_OT_export_fbx(_ResultExport, bpy.types.Operator):
             return {"CANCELLED"}
         self.report({"INFO"}, f"Wrote '{obj.name}' to {self.filepath}")
         return {"FINISHED"}
+
+
+def ensure_fbx_exporter() -> None:
+    """Enable Blender's bundled FBX add-on if it is not (batch commands); InputError if there is
+    none."""
+    if not hasattr(bpy.ops.export_scene, "fbx"):
+        addon_utils.enable("io_scene_fbx", default_set=False)
+    if not hasattr(bpy.ops.export_scene, "fbx"):
+        raise InputError("expected Blender's bundled FBX exporter, got none (io_scene_fbx)")
 
 
 def export_fbx(context: bpy.types.Context, obj: bpy.types.Object, path, shown=None) -> None:

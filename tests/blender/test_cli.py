@@ -198,7 +198,7 @@ def test_missing_files_fail_with_one_line(base, tmp_path, capsys):
     _fails(
         _argv(**{**base, "out": str(tmp_path / "no" / "r.blend")}),
         capsys,
-        "expected the .blend file's folder to exist",
+        "no/r.blend: expected an existing folder",
     )
     assert not (tmp_path / "result.blend").exists()
 

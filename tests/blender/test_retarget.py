@@ -342,7 +342,7 @@ def test_user_preset_round_trip(walk):
     try:
         with pytest.raises(RuntimeError, match="other than the built-in presets"):
             bpy.ops.pose_from_video.retarget_save_preset(name="mixamo")
-        with pytest.raises(RuntimeError, match="expected a preset name of letters"):
+        with pytest.raises(RuntimeError, match="expected a preset name of 1 to 64 letters"):
             bpy.ops.pose_from_video.retarget_save_preset(name="my rig!")
         assert bpy.ops.pose_from_video.retarget_save_preset(name="my_rig") == {"FINISHED"}
         assert (folder / "my_rig.toml").is_file()
