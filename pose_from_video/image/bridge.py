@@ -203,9 +203,20 @@ def offered_result(entry, kb: KnowledgeBase, fps: float) -> SolveResult:
     one). Core gives the alternative's pose only: its ``normalised`` is its root-relative pose
     and its camera the chosen reading's (neither is used to key it)."""
     n = len(kb.joint_names)
-    rotations = np.asarray(entry["offered_rotations"], np.float64).reshape(n, 4)
-    positions = np.asarray(entry["offered_positions"], np.float64).reshape(n, 3)
-    return _standing_result(rotations, positions, positions, kb, fps, entry["camera"], np.nan, 0.0)
+    what = f"property {ALTERNATIVE_PROP!r}"
+    try:
+        rotations = np.array(entry["offered_rotations"], np.float64).reshape(n, 4)
+        positions = np.array(entry["offered_positions"], np.float64).reshape(n, 3)
+        camera = np.array(entry["camera"], np.float64).reshape(5)
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(
+            f"expected {what} to hold the offered reading ({n} joints) and a camera of 5 "
+            f"numbers, got {type(e).__name__}: {e}"
+        ) from None
+    checks.finite_array(rotations, f"{what} 'offered_rotations'", 1.0 + 1e-6)
+    checks.finite_array(positions, f"{what} 'offered_positions' (metres)", checks.MAX_METRES)
+    checks.finite_array(camera, f"{what} 'camera'", checks.MAX_PIXELS)
+    return _standing_result(rotations, positions, positions, kb, fps, camera, np.nan, 0.0)
 
 
 def swap_alternative(entry) -> None:

@@ -99,6 +99,7 @@ class POSE_FROM_VIDEO_OT_image_skip_joint(bpy.types.Operator):
         frame = _clip_frame(context, clip)
         name = bridge.next_joint(clip, frame)
         if name is None:
+            self.report({"WARNING"}, "Every joint is placed or skipped at this frame")
             return {"CANCELLED"}
         bridge.place_joint(clip, name, frame, (0.5, 0.5), mute=True)
         return {"FINISHED"}
