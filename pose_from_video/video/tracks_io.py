@@ -36,6 +36,8 @@ def _write_into_clip(
         )
     if tracks.n_frames != clip.frame_duration:
         notes.append(f"tracks have {tracks.n_frames} frames, the clip {clip.frame_duration}")
+    if clip.fps > 0 and abs(tracks.fps - clip.fps) > 1e-6:
+        notes.append(f"tracks at {tracks.fps:g} fps, the clip at {clip.fps:g} (the clip's is used)")
     message = f"Imported {tracks.n_joints} joint tracks over {tracks.n_frames} frames"
     if notes:
         operator.report({"WARNING"}, f"{message}; {'; '.join(notes)}")

@@ -1,5 +1,6 @@
-"""The batch command writes all its outputs or none (issue 16): the .blend, BVH and FBX go to
-temporary files beside them, renamed into place only when every one is written.
+"""The batch commands write all their outputs or none (issue 16): reconstruct's .blend, BVH and
+FBX and retarget's .blend and FBX go to temporary files beside them, renamed into place only
+when every one is written.
 
 Bad output paths (a folder, a path under a file, a name too long) stop the command before any
 work with one ``error:`` line. Real failures late in the command come from the operating system:
@@ -28,6 +29,7 @@ from tests.blender.test_cli import (  # noqa: F401 (fixtures)
     frames_and_tracks,
     saved_kb,
 )
+from tests.blender.test_retarget_cli import files  # noqa: F401 (fixture)
 
 LIMIT = 100_000  # bytes: more than the BVH, less than the FBX and the .blend
 
@@ -118,3 +120,20 @@ def test_every_output_is_written_when_all_succeed(base, outdir, capsys):  # noqa
     assert _files(outdir) == ["result.blend", "result.bvh", "result.fbx"]  # no .blend1
     assert read_bvh(bvh).n_frames == 30  # the old BVH replaced
     assert fbx.stat().st_size > 10_000 and out.stat().st_size > 10_000
+
+
+def test_a_retarget_the_system_refuses_leaves_no_output(files, tmp_path):  # noqa: F811 (fixture)
+    """retarget --out --fbx under the same limit: the FBX or the .blend is refused after the
+    other was written; neither is left, nor a temporary file."""
+    folder = files["folder"]
+    out, fbx = tmp_path / "retargeted.blend", tmp_path / "retargeted.fbx"
+    argv = ["retarget", "--result", str(folder / "result.blend")]
+    argv += ["--target", f"{folder / 'rig.blend'}:Hero", "--out", str(out), "--fbx", str(fbx)]
+    command = [sys.executable, str(SCRIPT), *argv]
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=300, cwd=tmp_path, preexec_fn=_limited
+    )
+    assert done.returncode != 0
+    _one_error_line(done.stderr, "retargeted.")
+    assert "File too large" in done.stderr.strip().splitlines()[-1]
+    assert _files(tmp_path) == []
