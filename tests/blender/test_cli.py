@@ -281,3 +281,23 @@ def test_one_parser_has_every_subcommand():
     parser = cli.build_parser()
     commands = parser._subparsers._group_actions[0].choices
     assert sorted(commands) == ["reconstruct", "retarget"]
+
+
+@pytest.mark.parametrize(
+    "meta", ["[1, 2]", '{"format": 1e999}', '{"format": "pose_from_video.kb/1"}']
+)
+def test_a_hostile_knowledge_base_fails_with_one_line(base, saved_kb, tmp_path, capsys, meta):
+    """--kb a copy of the saved knowledge base with its meta.json replaced: one line naming the
+    folder, "expected", no .blend ("[1, 2]" was an AttributeError's traceback)."""
+    import shutil
+
+    from pose_from_video import cli
+
+    hostile = tmp_path / "kb"
+    shutil.copytree(saved_kb, hostile)
+    (hostile / "meta.json").write_text(meta)
+    assert cli.main(_argv(**{**base, "kb": str(hostile)})) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert [line for line in err if line.startswith("error")] == err[-1:], err[-3:]
+    assert str(hostile) in err[-1] and "expected" in err[-1], err[-1]
+    assert not Path(base["out"]).exists()
