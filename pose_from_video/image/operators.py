@@ -30,6 +30,7 @@ from .. import armature, preferences
 from ..retarget import bake
 from ..retarget import bridge as retarget_bridge
 from ..retarget.operators import RetargetRequest, ensure_mapping
+from ..retarget.properties import mapping_kept_on_error
 from ..video import bridge as video_bridge
 from ..video import kb
 from ..video.markers import clip_from_context, poll_clip
@@ -259,7 +260,8 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
             pose = solve_image(knowledge, points, names)
             result = bridge.one_frame_result(pose, knowledge, armature.fps_from_scene(scene))
             if target is not None and target.type == "ARMATURE":
-                key_onto(context, target, result, f"image {clip.name}")
+                with mapping_kept_on_error(scene.pose_from_video_retarget):
+                    key_onto(context, target, result, f"image {clip.name}")
             else:
                 target = armature.create_result_armature(
                     context,
@@ -316,7 +318,8 @@ class POSE_FROM_VIDEO_OT_use_mirrored_alternative(bpy.types.Operator):
         try:
             knowledge = image_kb(context)
             result = bridge.offered_result(entry, knowledge, armature.fps_from_scene(scene))
-            key_onto(context, target, result, f"image {clip.name}")
+            with mapping_kept_on_error(scene.pose_from_video_retarget):
+                key_onto(context, target, result, f"image {clip.name}")
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

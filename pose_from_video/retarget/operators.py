@@ -139,13 +139,14 @@ class POSE_FROM_VIDEO_OT_retarget(bpy.types.Operator):
         settings = _settings(context)
         source_obj, target = source_of(context), target_of(context)
         try:
-            request = RetargetRequest(
-                source=bridge.source_from_result_armature(source_obj),
-                rig=bridge.target_rig_from_armature(target, world=True),
-                bone_map=ensure_mapping(context, target),
-                config=properties.retarget_config_from_settings(settings),
-            )
-            result = request.run()
+            with properties.mapping_kept_on_error(settings):
+                request = RetargetRequest(
+                    source=bridge.source_from_result_armature(source_obj),
+                    rig=bridge.target_rig_from_armature(target, world=True),
+                    bone_map=ensure_mapping(context, target),
+                    config=properties.retarget_config_from_settings(settings),
+                )
+                result = request.run()
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -6,6 +6,8 @@ The settings class adds and removes its scene pointer itself (``register`` / ``u
 class methods), so it is registered like any class in ``retarget.CLASSES``.
 """
 
+import contextlib
+
 import bpy
 from bpy.props import (
     BoolProperty,
@@ -155,6 +157,36 @@ def fill_mapping(
     settings.hips_bone = bone_map.hips
     settings.root_bone = bone_map.root
     settings.mapping_index = 0
+
+
+_MAPPING_FIELDS = (
+    "mapping_target",
+    "mapping_preset",
+    "mapping_edited",
+    "hips_bone",
+    "root_bone",
+    "mapping_index",
+)
+
+
+@contextlib.contextmanager
+def mapping_kept_on_error(settings: PoseFromVideoRetargetSettings):
+    """The bone map rows and their fields as they were if the block raises: an operator that
+    filled them (``fill_mapping``) and then failed leaves the panel as it found it."""
+    rows = [(row.bone, row.get("joint")) for row in settings.mapping]
+    fields = {k: getattr(settings, k) for k in _MAPPING_FIELDS}
+    try:
+        yield
+    except BaseException:
+        settings.mapping.clear()
+        for bone, joint in rows:
+            row = settings.mapping.add()
+            row.bone = bone
+            if joint is not None:
+                row["joint"] = joint  # no update callback
+        for k, v in fields.items():
+            setattr(settings, k, v)
+        raise
 
 
 def bone_map_from_settings(settings: PoseFromVideoRetargetSettings, bone_names) -> BoneMap:

@@ -48,6 +48,16 @@ def poll_clip_with_markers(cls, context: bpy.types.Context) -> bool:
     return True
 
 
+def outside_message(clip: bpy.types.MovieClip, scene_frame: int) -> str:
+    """The report for a current frame outside ``clip``: the frame and the clip's frames."""
+    first = bridge.scene_frame_of(clip, 0)
+    last = bridge.scene_frame_of(clip, clip.frame_duration - 1)
+    return (
+        f"Frame {scene_frame} is outside the clip: expected a scene frame of '{clip.name}' "
+        f"({first}-{last}), got {scene_frame}"
+    )
+
+
 class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
     """Add a track for each joint of the marker set at the current frame, laid out as a T-pose
     for you to drag onto the person (joints that already have a track are kept)"""
@@ -110,7 +120,7 @@ class POSE_FROM_VIDEO_OT_track(bpy.types.Operator):
         self.clip = clip_from_context(context)
         first = bridge.clip_frame_index(self.clip, context.scene.frame_current)
         if not 0 <= first < self.clip.frame_duration:
-            self.report({"ERROR"}, f"Frame {context.scene.frame_current} is outside the clip")
+            self.report({"ERROR"}, outside_message(self.clip, context.scene.frame_current))
             return False
         try:
             bridge.check_clip_file(self.clip)
@@ -284,7 +294,7 @@ class POSE_FROM_VIDEO_OT_mark_keyframe(bpy.types.Operator):
         clip = clip_from_context(context)
         frame = bridge.clip_frame_index(clip, context.scene.frame_current)
         if not 0 <= frame < clip.frame_duration:
-            self.report({"ERROR"}, f"Frame {context.scene.frame_current} is outside the clip")
+            self.report({"ERROR"}, outside_message(clip, context.scene.frame_current))
             return {"CANCELLED"}
         is_key = bridge.toggle_keyframe(clip, frame)
         state = "is now a key frame" if is_key else "is no longer a key frame"
@@ -316,7 +326,7 @@ class POSE_FROM_VIDEO_OT_mark_known_pose(bpy.types.Operator):
         scene = context.scene
         frame = bridge.clip_frame_index(clip, scene.frame_current)
         if not 0 <= frame < clip.frame_duration:
-            self.report({"ERROR"}, f"Frame {scene.frame_current} is outside the clip")
+            self.report({"ERROR"}, outside_message(clip, scene.frame_current))
             return {"CANCELLED"}
         obj = context.active_object
         try:
@@ -358,7 +368,11 @@ class POSE_FROM_VIDEO_OT_next_residual_frame(bpy.types.Operator):
         scene = context.scene
         obj = bridge.result_for_clip(scene, clip, context.active_object)
         if obj is None or bridge.residuals_of(obj, clip) is None:
-            self.report({"ERROR"}, f"Reconstruct first: clip '{clip.name}' has no result")
+            self.report(
+                {"ERROR"},
+                f"Reconstruct first: expected a result armature of clip '{clip.name}' (with its "
+                "residuals), got none",
+            )
             return {"CANCELLED"}
         threshold = self.threshold or None
         frame = bridge.next_large_residual_frame(obj, clip, scene.frame_current, threshold)

@@ -454,16 +454,27 @@ CASES = {
         )[-1],
         r"expected a search size larger than the pattern size 61, got 31",
     ),
-    "track: the clip's frames deleted (was a segfault)": (
+    "track: the clip's file moved away (was a segfault)": (
+        lambda s: (
+            setattr(s.clip, "filepath", str(s.folder / "moved" / "frame_0001.png")),
+            ("track", {"method": "BLENDER"}),
+        )[-1],
+        r"moved/frame_0001\.png: expected the file of clip 'frame_0001\.png' \(a frame to track\)",
+    ),
+    "track: the clip's frames deleted (was accepted, markers moved)": (
         _track(missing=[f"frame_{t:04d}.png" for t in range(1, N_FRAMES + 1)]),
         r"frame_0001\.png: expected the file of clip 'frame_0001\.png' \(a frame to track\), "
         r"got none",
     ),
-    "track: one frame of the sequence deleted (was a segfault)": (
+    "track: one frame of the sequence deleted (was accepted, markers moved)": (
         _track(missing=["frame_0012.png"]),
         r"frame_0012\.png: expected the file of clip",
     ),
-    "track: outside the clip": (_track(frame=500), r"Frame 500 is outside the clip"),
+    "track: outside the clip": (
+        _track(frame=500),
+        r"Frame 500 is outside the clip: expected a scene frame of 'frame_0001\.png' \(1-30\), "
+        r"got 500",
+    ),
     "track_prior: a frame deleted": (
         _track(missing=["frame_0012.png"], method="PRIOR"),
         r"frame_0012\.png: expected the file of clip",
@@ -490,7 +501,7 @@ CASES = {
     ),
     "next_residual_frame: no result": (
         lambda s: ("next_residual_frame", {}),
-        r"Reconstruct first: clip 'frame_0001\.png' has no result",
+        r"Reconstruct first: expected a result armature of clip 'frame_0001\.png'",
     ),
     # the knowledge base
     "build_kb: a library of broken files only": (
@@ -685,6 +696,7 @@ def test_a_hostile_input_gives_one_report_and_changes_nothing(hostile, name):
         _run(op, kwargs)
     report = str(error.value).strip()
     assert len(report.splitlines()) == 1 and "Traceback" not in report, report
+    assert "expected" in report or "poll()" in report, report  # a poll's message: a UI hint
     assert differences(before, scene_state()) == []
 
     def again():

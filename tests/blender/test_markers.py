@@ -158,7 +158,9 @@ def test_next_residual_frame_jumps_and_needs_a_result(clip):
 
     scene = bpy.context.scene
     scene.frame_set(1)
-    with pytest.raises(RuntimeError, match="Reconstruct first: clip 'frame_0001.png' has no"):
+    with pytest.raises(
+        RuntimeError, match="Reconstruct first: expected a result armature of clip 'frame_0001.png'"
+    ):
         bpy.ops.pose_from_video.next_residual_frame()
     obj = bpy.data.objects.new("result", None)
     scene.collection.objects.link(obj)
