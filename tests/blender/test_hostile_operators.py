@@ -254,6 +254,24 @@ def _no_bones(op):
     return setup
 
 
+def _hips_only(s):
+    """A rig of one bone named Hips as the target: the bone map is filled, then refused."""
+    import bpy
+
+    data = bpy.data.armatures.new("HipsOnly")
+    obj = bpy.data.objects.new("HipsOnly", data)
+    s.scene.collection.objects.link(obj)
+    source = s.result()
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    bone = data.edit_bones.new("Hips")
+    bone.head, bone.tail = (0.0, 0.0, 1.0), (0.0, 0.0, 1.2)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    settings = s.scene.pose_from_video_retarget
+    settings.source, settings.target = source, obj
+    return "retarget", {}
+
+
 def _place(location):
     def setup(s):
         s.photo()
@@ -611,6 +629,11 @@ CASES = {
     "retarget: a frame step of 0 (was accepted)": (
         _stored_result("retarget", _set("frame_step", 0.0)),
         r"property 'pose_from_video' 'frame_step' as a finite number in \[1e-06, 1e\+06\]",
+    ),
+    "retarget: a rig of one hips bone (was a bone map left filled)": (
+        _hips_only,
+        r"expected bones for the canonical joints \['spine', .*\] \(or their neighbours\) in the "
+        r"bone map, got a map of \['pelvis'\]",
     ),
     "retarget: a target without bones": (
         _no_bones("retarget"),
