@@ -125,8 +125,8 @@ def status(context: bpy.types.Context) -> str:
     """One line for the panel: the knowledge base's state for the current preferences."""
     try:
         _, folder, _ = kb_location(context, create=False)
-    except InputError as e:
-        return str(e)
+    except InputError:  # the reason in full is the Build button's poll message
+        return "Set the MoCap library and its cache in the preferences"
     info = _STATUS.get(folder)
     if info is not None:
         return f"{info['n_poses']} poses, {info['n_clips']} clips, {len(info['skipped'])} skipped"
