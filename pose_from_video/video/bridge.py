@@ -189,7 +189,9 @@ def known_3d_of_clip(
     try:
         d = json.loads(text) if isinstance(text, str) else None
     except (ValueError, RecursionError) as e:
-        raise InputError(f"expected {what} as JSON, got {type(e).__name__}: {e}") from None
+        raise InputError(
+            f"expected {what} as JSON with 'frames' and 'points', got {type(e).__name__}: {e}"
+        ) from None
     if not isinstance(d, dict) or not isinstance(d.get("frames"), list):
         raise InputError(
             f"expected {what} as JSON with 'frames' and 'points', got {checks.show(d)}"
