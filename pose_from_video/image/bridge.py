@@ -16,6 +16,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ...core import checks
 from ...core.detect.joints import DEFAULT_MAX_SIDE, detect_canonical
 from ...core.errors import InputError
 from ...core.knowledge.knowledge_base import KnowledgeBase
@@ -71,7 +72,12 @@ def place_joint(
 ) -> bpy.types.MovieTrackingMarker:
     """A marker of joint ``name`` at a clip frame, at normalised clip coordinates ``co``
     ((0, 0) bottom-left, (1, 1) top-right); the track is made if missing, other frames' markers
-    are kept. ``mute`` marks the joint as skipped at this frame."""
+    are kept. ``mute`` marks the joint as skipped at this frame. InputError for a position that
+    is not finite or more than one frame size outside the frame (``checks.finite_number``)."""
+    co = [
+        checks.finite_number(c, f"the {name} marker's {a} (normalised)", -1.0, 2.0)
+        for a, c in zip("xy", co, strict=True)
+    ]
     tracks = clip.tracking.tracks
     track = tracks.get(name) or tracks.new(name=name, frame=clip_frame)
     marker = track.markers.insert_frame(clip_frame, co=(float(co[0]), float(co[1])))
@@ -207,9 +213,20 @@ def offered_result(entry, kb: KnowledgeBase, fps: float) -> SolveResult:
     one). Core gives the alternative's pose only: its ``normalised`` is its root-relative pose
     and its camera the chosen reading's (neither is used to key it)."""
     n = len(kb.joint_names)
-    rotations = np.asarray(entry["offered_rotations"], np.float64).reshape(n, 4)
-    positions = np.asarray(entry["offered_positions"], np.float64).reshape(n, 3)
-    return _standing_result(rotations, positions, positions, kb, fps, entry["camera"], np.nan, 0.0)
+    what = f"property {ALTERNATIVE_PROP!r}"
+    try:
+        rotations = np.array(entry["offered_rotations"], np.float64).reshape(n, 4)
+        positions = np.array(entry["offered_positions"], np.float64).reshape(n, 3)
+        camera = np.array(entry["camera"], np.float64).reshape(5)
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(
+            f"expected {what} to hold the offered reading ({n} joints) and a camera of 5 "
+            f"numbers, got {type(e).__name__}: {e}"
+        ) from None
+    checks.finite_array(rotations, f"{what} 'offered_rotations'", 1.0 + 1e-6)
+    checks.finite_array(positions, f"{what} 'offered_positions' (metres)", checks.MAX_METRES)
+    checks.finite_array(camera, f"{what} 'camera'", checks.MAX_PIXELS)
+    return _standing_result(rotations, positions, positions, kb, fps, camera, np.nan, 0.0)
 
 
 def swap_alternative(entry) -> None:

@@ -37,6 +37,7 @@ from .. import armature, preferences
 from ..retarget import bake
 from ..retarget import bridge as retarget_bridge
 from ..retarget.operators import RetargetRequest, ensure_mapping
+from ..retarget.properties import mapping_kept_on_error
 from ..video import bridge as video_bridge
 from ..video import kb
 from ..video.markers import clip_from_context, poll_clip
@@ -87,7 +88,11 @@ class POSE_FROM_VIDEO_OT_image_place_joint(bpy.types.Operator):
         if name is None:
             self.report({"WARNING"}, "Every joint is placed or skipped at this frame")
             return {"CANCELLED"}
-        bridge.place_joint(clip, name, frame, self.location)
+        try:
+            bridge.place_joint(clip, name, frame, self.location)
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
         self.report({"INFO"}, f"Placed {name}; {guidance(context)}")
         return {"FINISHED"}
 
@@ -108,6 +113,7 @@ class POSE_FROM_VIDEO_OT_image_skip_joint(bpy.types.Operator):
         frame = _clip_frame(context, clip)
         name = bridge.next_joint(clip, frame)
         if name is None:
+            self.report({"WARNING"}, "Every joint is placed or skipped at this frame")
             return {"CANCELLED"}
         bridge.place_joint(clip, name, frame, (0.5, 0.5), mute=True)
         return {"FINISHED"}
@@ -315,7 +321,8 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
             pose = self._solve(knowledge, clip, _clip_frame(context, clip), points, names)
             result = bridge.one_frame_result(pose, knowledge, armature.fps_from_scene(scene))
             if target is not None and target.type == "ARMATURE":
-                key_onto(context, target, result, f"image {clip.name}")
+                with mapping_kept_on_error(scene.pose_from_video_retarget):
+                    key_onto(context, target, result, f"image {clip.name}")
             else:
                 target = armature.create_result_armature(
                     context,
@@ -388,7 +395,8 @@ class POSE_FROM_VIDEO_OT_use_mirrored_alternative(bpy.types.Operator):
         try:
             knowledge = image_kb(context)
             result = bridge.offered_result(entry, knowledge, armature.fps_from_scene(scene))
-            key_onto(context, target, result, f"image {clip.name}")
+            with mapping_kept_on_error(scene.pose_from_video_retarget):
+                key_onto(context, target, result, f"image {clip.name}")
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
