@@ -9,9 +9,10 @@ Where the joints are on one frame of a video, for a tracker to start from (the b
                 "right_ankle": [680.0, 688.0]},
      "pattern_size": 15, "search_size": 45, "channels": {"left_ankle": "B"}}
 
-``frame`` is the 0-based frame of the video the points are on; ``points`` maps canonical joint
-names to pixels with the origin at the top-left corner and y pointing down (as
-``pose_from_video.tracks/1``); ``image_size`` is [width, height] of the frame the pixels refer to.
+``frame`` is the 0-based frame of the video the points are on; ``points`` maps joint names
+(canonical joints, or with ``"marker_set": "dog"`` the dog's markers, as in
+``pose_from_video.tracks/1``) to pixels with the origin at the top-left corner and y pointing
+down; ``image_size`` is [width, height] of the frame the pixels refer to.
 ``pattern_size`` and ``search_size`` (optional, pixels) size the tracker's pattern and search
 area; absent or 0, they follow the video's resolution. ``channels`` (optional) names, per joint,
 the colour channels its tracker looks at, a subset of "RGB" (default all three): a blue marker
@@ -32,11 +33,21 @@ import numpy as np
 from .. import checks
 from ..errors import InputError
 from .jsonfile import read_json, write_text_atomic
-from .tracks import TRACK_JOINTS, check_image_size
+from .marker_sets import HUMAN, check_marker_set, check_point_names
+from .tracks import check_image_size
 
 FORMAT = "pose_from_video.markers/1"
 
-_KEYS = ("format", "frame", "image_size", "points", "pattern_size", "search_size", "channels")
+_KEYS = (
+    "format",
+    "marker_set",
+    "frame",
+    "image_size",
+    "points",
+    "pattern_size",
+    "search_size",
+    "channels",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,12 +57,13 @@ class Markers:
     Attributes
     ----------
     frame : 0-based frame the points are on.
-    joint_names : canonical joint names, one per row of ``points`` (order of the file).
+    joint_names : names of ``marker_set``, one per row of ``points`` (order of the file).
     points : (n_joints, 2) float64 pixels (x right, y down, origin top-left), finite.
     image_size : (width, height) in pixels.
     pattern_size, search_size : tracker sizes in pixels, 0 for "from the resolution".
     channels : joint name -> colour channels its tracker uses ("R", "GB", ...); joints not in it
         use all three.
+    marker_set : ``"human"`` (canonical joints) or a quadruped marker set (``"dog"``).
     """
 
     frame: int
@@ -61,16 +73,12 @@ class Markers:
     pattern_size: int = 0
     search_size: int = 0
     channels: dict = field(default_factory=dict)
+    marker_set: str = HUMAN
 
     def __post_init__(self) -> None:
         names = tuple(self.joint_names)
-        if not names:
-            raise InputError(f"expected at least one marker of {list(TRACK_JOINTS)}, got none")
-        unknown = [n for n in names if n not in TRACK_JOINTS]
-        if unknown:
-            raise InputError(f"expected joint names of {list(TRACK_JOINTS)}, got unknown {unknown}")
-        if len(set(names)) != len(names):
-            raise InputError(f"expected unique joint names, got {list(names)}")
+        object.__setattr__(self, "marker_set", check_marker_set(self.marker_set))
+        check_point_names(names, self.marker_set, noun="marker")
         points = np.array(self.points, dtype=np.float64)
         if points.shape != (len(names), 2) or not np.isfinite(points).all():
             raise InputError(
@@ -153,6 +161,7 @@ def markers_from_dict(d: object) -> Markers:
         pattern_size=d.get("pattern_size", 0),
         search_size=d.get("search_size", 0),
         channels=d.get("channels", {}),
+        marker_set=check_marker_set(d.get("marker_set", HUMAN)),
     )
 
 
@@ -160,6 +169,7 @@ def dict_from_markers(markers: Markers) -> dict:
     """The JSON object of ``markers``."""
     d = {
         "format": FORMAT,
+        **({} if markers.marker_set == HUMAN else {"marker_set": markers.marker_set}),
         "frame": int(markers.frame),
         "image_size": [int(v) for v in markers.image_size],
         "points": {

@@ -13,6 +13,13 @@ joint that is not visible in that frame. ``keyframes`` (optional) lists the 0-ba
 person verified; ``meta`` (optional) is a free JSON object (e.g. the true camera of a synthetic
 clip). ``Tracks.image_up`` is the one place where pixel y-down becomes core's (right, up).
 
+``marker_set`` (optional, default ``"human"``) says whose points these are: ``"human"`` allows
+the 19 canonical joint names, ``"dog"`` or ``"horse"`` the ``markers`` of
+``presets/quadruped/<name>.toml`` (``core.formats.marker_sets``)::
+
+    {"format": "pose_from_video.tracks/1", "marker_set": "dog", "fps": 30.0, ...,
+     "joints": ["head", "withers", "sacrum", "left_front_paw", ...], ...}
+
 ``weights`` (optional) gives each point a confidence in [0, 1] (a tracker's: 1 is sure), one
 list per frame like ``frames`` (``null`` where the point is null); the video solver weighs each
 point's projection term by it. Without it every point weighs 1.
@@ -21,7 +28,7 @@ point's projection term by it. Without it every point weighs 1.
 a frame posed by hand, another capture), in metres in any Z-up world frame; the video solver
 takes the camera and the pose of those frames from them and puts its result in that frame::
 
-    "known_3d": {"joints": [all 19 canonical joint names, any order],
+    "known_3d": {"joints": [all 19 canonical joint names (all markers of the set), any order],
                  "frames": [0, 60], "points": [[[x, y, z], ...19...], [...]]}
 
 Every value is bounded where it comes in (``core.checks``): fps 1 to 1000, image sides 1 to
@@ -32,7 +39,6 @@ at least 1 cm and not on one line.
 
 import json
 import os
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,6 +48,7 @@ from .. import checks
 from ..body.canonical import CANONICAL_JOINTS
 from ..errors import InputError
 from .jsonfile import read_json, write_text_atomic
+from .marker_sets import HUMAN, check_marker_set, check_point_names, marker_names
 
 FORMAT = "pose_from_video.tracks/1"
 
@@ -58,6 +65,7 @@ _KEYS = (
     "keyframes",
     "meta",
     "known_3d",
+    "marker_set",
 )
 
 
@@ -69,16 +77,19 @@ class Tracks:
     ----------
     points : (n_frames, n_joints, 2) float64 pixels (x right, y down, origin top-left), NaN where
         a joint is not visible.
-    joint_names : canonical names (a subset of ``TRACK_JOINTS``), one per column of ``points``.
+    joint_names : names of ``marker_set`` (for humans a subset of ``TRACK_JOINTS``), one per
+        column of ``points``.
     fps : frames per second, positive.
     image_size : (width, height) in pixels.
     keyframes : sorted 0-based frames a person verified.
     meta : free JSON-serialisable information (e.g. the true camera of a synthetic clip).
     known_frames : sorted 0-based frames whose whole 3D pose is known.
-    known_positions : (len(known_frames), 19, 3) float64 metres, Z up, ``CANONICAL_JOINTS``
-        order, in the user's world frame; None when no frame is known.
+    known_positions : (len(known_frames), n_set, 3) float64 metres, Z up, in the order of
+        ``marker_names(marker_set)`` (``CANONICAL_JOINTS``, n_set = 19, for humans), in the
+        user's world frame; None when no frame is known.
     weights : (n_frames, n_joints) float64 confidences in [0, 1] (NaN where the point is NaN),
         or None: every point weighs 1.
+    marker_set : ``"human"`` or the name of a quadruped marker set (``"dog"``).
     """
 
     points: np.ndarray
@@ -90,10 +101,12 @@ class Tracks:
     known_frames: tuple[int, ...] = ()
     known_positions: np.ndarray | None = None
     weights: np.ndarray | None = None
+    marker_set: str = HUMAN
 
     def __post_init__(self) -> None:
         names = tuple(self.joint_names)
-        _check_joint_names(names)
+        marker_set = check_marker_set(self.marker_set)
+        check_point_names(names, marker_set)
         try:
             points = np.array(self.points, dtype=np.float64)
         except (TypeError, ValueError, OverflowError):  # OverflowError: an int of 400 digits
@@ -125,7 +138,10 @@ class Tracks:
         object.__setattr__(self, "fps", fps)
         object.__setattr__(self, "image_size", size)
         object.__setattr__(self, "keyframes", keys)
-        frames, known = _check_known(self.known_frames, self.known_positions, points.shape[0])
+        frames, known = _check_known(
+            self.known_frames, self.known_positions, points.shape[0], marker_names(marker_set)
+        )
+        object.__setattr__(self, "marker_set", marker_set)
         object.__setattr__(self, "known_frames", frames)
         object.__setattr__(self, "known_positions", known)
         object.__setattr__(self, "weights", _check_weights(self.weights, points))
@@ -173,6 +189,7 @@ class Tracks:
             self.known_frames,
             self.known_positions,
             None if self.weights is None else self.weights[:, idx],
+            self.marker_set,
         )
 
 
@@ -198,6 +215,7 @@ def dict_from_tracks(tracks: Tracks) -> dict:
     ]
     d = {
         "format": FORMAT,
+        **({} if tracks.marker_set == HUMAN else {"marker_set": tracks.marker_set}),
         "fps": float(tracks.fps),
         "image_size": [int(tracks.image_size[0]), int(tracks.image_size[1])],
         "joints": list(tracks.joint_names),
@@ -213,7 +231,7 @@ def dict_from_tracks(tracks: Tracks) -> dict:
         d["meta"] = tracks.meta
     if tracks.known_frames:
         d["known_3d"] = {
-            "joints": list(CANONICAL_JOINTS),
+            "joints": list(marker_names(tracks.marker_set)),
             "frames": [int(t) for t in tracks.known_frames],
             "points": np.asarray(tracks.known_positions, dtype=float).tolist(),
         }
@@ -240,7 +258,8 @@ def _json_text(d: dict, path: Path) -> str:
             raise InputError(f"{path}: expected JSON-serialisable {what}, got {e}") from None
 
     lines = ["{"]
-    for key in ("format", "fps", "image_size", "joints", "keyframes", "meta", "known_3d"):
+    keys = ("format", "marker_set", "fps", "image_size", "joints", "keyframes", "meta", "known_3d")
+    for key in keys:
         if key in d:
             lines.append(f"  {json.dumps(key)}: {dumps(d[key], key)},")
     if "weights" in d:
@@ -271,10 +290,11 @@ def _tracks_from_dict(d: object) -> Tracks:
     for key in ("fps", "image_size", "joints", "frames"):
         if key not in d:
             raise InputError(f"expected a {key!r} entry, got none")
+    marker_set = check_marker_set(d.get("marker_set", HUMAN))
     names = d["joints"]
     if not isinstance(names, list) or not all(isinstance(x, str) for x in names):
-        raise InputError(f"expected 'joints' as a list of names, got {names!r}")
-    _check_joint_names(tuple(names))
+        raise InputError(f"expected 'joints' as a list of names, got {checks.show(names)}")
+    check_point_names(tuple(names), marker_set)
     points = _points_from_frames(d["frames"], len(names))
     keyframes = d.get("keyframes", [])
     if not isinstance(keyframes, list):
@@ -282,7 +302,7 @@ def _tracks_from_dict(d: object) -> Tracks:
     meta = d.get("meta", {})
     if not isinstance(meta, dict):
         raise InputError(f"expected 'meta' as a JSON object, got {type(meta).__name__}")
-    frames, known = _known_from_dict(d.get("known_3d"))
+    frames, known = _known_from_dict(d.get("known_3d"), marker_names(marker_set))
     weights = None
     if "weights" in d:
         weights = _weights_from_frames(d["weights"], points)
@@ -296,6 +316,7 @@ def _tracks_from_dict(d: object) -> Tracks:
         frames,
         known,
         weights,
+        marker_set,
     )
 
 
@@ -335,8 +356,10 @@ def _check_weights(weights: object, points: np.ndarray) -> np.ndarray | None:
     return w
 
 
-def _known_from_dict(k: object) -> tuple[tuple[int, ...], np.ndarray | None]:
-    """(frames, positions in CANONICAL_JOINTS order) of a JSON ``known_3d`` entry."""
+def _known_from_dict(
+    k: object, all_names: tuple[str, ...] = CANONICAL_JOINTS
+) -> tuple[tuple[int, ...], np.ndarray | None]:
+    """(frames, positions in ``all_names`` order) of a JSON ``known_3d`` entry."""
     if k is None:
         return (), None
     if not isinstance(k, dict) or set(k) != {"joints", "frames", "points"}:
@@ -346,11 +369,12 @@ def _known_from_dict(k: object) -> tuple[tuple[int, ...], np.ndarray | None]:
         )
     names, frames, points = k["joints"], k["frames"], k["points"]
     named = isinstance(names, list) and all(isinstance(n, str) for n in names)
-    if not named or sorted(names) != sorted(CANONICAL_JOINTS):
+    if not named or sorted(names) != sorted(all_names):
         given = [n for n in names if isinstance(n, str)] if isinstance(names, list) else []
-        missing = sorted(set(CANONICAL_JOINTS) - set(given))
+        missing = sorted(set(all_names) - set(given))
+        what = "canonical joints" if all_names == CANONICAL_JOINTS else "markers of the set"
         raise InputError(
-            f"expected 'known_3d' joints to be all {len(CANONICAL_JOINTS)} canonical joints, "
+            f"expected 'known_3d' joints to be all {len(all_names)} {what}, "
             f"got {checks.show(names)} (missing {missing})"
         )
     if not isinstance(frames, list) or not isinstance(points, list):
@@ -364,12 +388,14 @@ def _known_from_dict(k: object) -> tuple[tuple[int, ...], np.ndarray | None]:
         raise InputError(
             f"expected one 'known_3d' pose per frame, got {len(frames)} frames and {len(p)} poses"
         )
-    order = [names.index(n) for n in CANONICAL_JOINTS]
+    order = [names.index(n) for n in all_names]
     return tuple(frames), p[:, order]
 
 
-def _check_known(frames: object, positions: object, n_frames: int):
-    """Validated (sorted frames, (n_known, 19, 3) positions or None)."""
+def _check_known(
+    frames: object, positions: object, n_frames: int, all_names: tuple[str, ...] = CANONICAL_JOINTS
+):
+    """Validated (sorted frames, (n_known, len(all_names), 3) positions or None)."""
     frames = tuple(frames)
     if not frames:
         if positions is not None and np.size(positions):
@@ -379,7 +405,7 @@ def _check_known(frames: object, positions: object, n_frames: int):
     if len(set(frames)) != len(frames):
         raise InputError(f"expected distinct known frames, got {list(frames)}")
     p = np.array(positions, dtype=np.float64) if positions is not None else np.zeros((0,))
-    n = len(CANONICAL_JOINTS)
+    n = len(all_names)
     if p.shape != (len(frames), n, 3):
         raise InputError(
             f"expected known positions of shape ({len(frames)}, {n}, 3), got {p.shape}"
@@ -424,17 +450,6 @@ def _points_from_frames(frames: object, n_joints: int) -> np.ndarray:
                     )
             points[t, j] = p
     return points
-
-
-def _check_joint_names(names: tuple[str, ...]) -> None:
-    if not names:
-        raise InputError(f"expected at least one joint of {list(TRACK_JOINTS)}, got none")
-    unknown = [x for x in names if x not in TRACK_JOINTS]
-    if unknown:
-        raise InputError(f"expected joint names of {list(TRACK_JOINTS)}, got unknown {unknown}")
-    if len(set(names)) != len(names):
-        dup = sorted(x for x, n in Counter(names).items() if n > 1)
-        raise InputError(f"expected unique joint names, got duplicates {dup}")
 
 
 def check_fps(fps: object) -> float:
