@@ -1,7 +1,9 @@
 """Command line: ``python -m core <command> ...`` (run from the repo root).
 
 Commands: ``kb build``, ``kb info``, ``synth``, ``solve video``, ``solve image``,
-``evaluate retrieval``, ``evaluate video``, ``evaluate image``. Every failure prints one line
+``evaluate retrieval``, ``evaluate video``, ``evaluate image``. ``kb build --species dog`` builds
+a quadruped knowledge base; ``synth``, ``solve video`` and ``evaluate video`` then take its
+species from the knowledge base (``core.quadruped.commands``). Every failure prints one line
 ``error: ...`` on stderr and exits non-zero; Ctrl-C exits 130. Paths and numbers are checked
 before any work (``core.checks``: an input file that is a file, an output in a writable folder,
 numbers finite and in range), and a command writes all its outputs or none
@@ -36,10 +38,12 @@ def _kb_build(args: argparse.Namespace) -> int:
     out = checks.output_folder(args.out, "knowledge-base")
     _replaceable_kb(out)
     _check_args(args, fps=checks.FPS_RANGE, az_step=(1.0, 360.0), el_step=(1.0, 90.0))
+    if args.species != "human":
+        return _kb_build_quadruped(args)
     settings = KBSettings(
         fps=args.fps,
         az_step=args.az_step,
-        el_step=args.el_step,
+        el_step=15.0 if args.el_step is None else args.el_step,
         features=tuple(args.features),
         mirror=args.mirror,
         exclude=tuple(args.exclude),
@@ -77,6 +81,17 @@ def _kb_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _kb_build_quadruped(args: argparse.Namespace) -> int:
+    from .formats.marker_sets import check_marker_set
+    from .quadruped.commands import build_kb
+
+    species = check_marker_set(args.species)
+    el_step = 10.0 if args.el_step is None else args.el_step  # ch. 8.3.2: elevation 0-10-90
+    summary = build_kb(args.mocap, args.out, species, args.fps, args.az_step, el_step, args.exclude)
+    _print_json(summary)
+    return 0
+
+
 def _replaceable_kb(folder: Path) -> None:
     """InputError unless ``folder`` is new, empty or a knowledge base: building replaces it
     whole, and a folder of other files is not ours to delete."""
@@ -89,7 +104,11 @@ def _replaceable_kb(folder: Path) -> None:
 
 def _kb_info(args: argparse.Namespace) -> int:
     from .knowledge.knowledge_base import load_knowledge_base
+    from .quadruped.commands import kb_info, kb_species
 
+    if kb_species(args.kb) != "human":
+        _print_json(kb_info(args.kb))
+        return 0
     _print_json(load_knowledge_base(Path(args.kb)).info())
     return 0
 
@@ -107,6 +126,8 @@ def _synth(args: argparse.Namespace) -> int:
     _check_args(args, fps=checks.FPS_RANGE, az=(-360.0, 360.0), el=(-90.0, 90.0), noise=(0.0, 1e4))
     _check_args(args, drop=(0.0, 1.0), scale=(1e-6, 1e6), image_size=(1, checks.MAX_IMAGE_SIDE))
     _check_args(args, seed=(0, 2**63 - 1))
+    if args.species != "human":
+        return _synth_quadruped(args, source)
     clip = load_clip(source, fps=args.fps)
     config = SyntheticConfig(
         joints=tuple(args.joints),
@@ -131,6 +152,21 @@ def _synth(args: argparse.Namespace) -> int:
         "camera": tracks.meta.get("camera"),
     }
     _print_json(summary, indent=None)
+    return 0
+
+
+def _synth_quadruped(args: argparse.Namespace, source: Path) -> int:
+    from .formats.marker_sets import check_marker_set
+    from .formats.tracks import write_tracks
+    from .quadruped.commands import synth_tracks
+
+    species = check_marker_set(args.species)
+    size = tuple(args.image_size)
+    tracks = synth_tracks(source, species, args.az, args.el, args.noise, args.fps, size, args.seed)
+    with outputs([args.out], "tracks") as (tmp,):
+        write_tracks(tmp, tracks)
+    summary = {"out": str(args.out), "species": species, "n_frames": tracks.n_frames}
+    _print_json({**summary, "joints": list(tracks.joint_names), "camera": tracks.meta["camera"]})
     return 0
 
 
@@ -191,13 +227,17 @@ def _solve_video(args: argparse.Namespace) -> int:
 
     from .formats.tracks import read_tracks
     from .knowledge.knowledge_base import load_knowledge_base
+    from .quadruped.commands import check_species, kb_species
     from .solve.config import load_solver_config
     from .solve.video import solve_motion
 
     _check_outputs([args.out, args.bvh], "result")
     _check_args(args, k=(1, 10**7))
+    if kb_species(args.kb) != "human":
+        return _solve_video_quadruped(args)
     kb = load_knowledge_base(Path(args.kb))
     tracks = read_tracks(Path(args.tracks))
+    check_species(tracks, "human", args.tracks, args.kb)
     config = _with_intrinsics(load_solver_config(args.config).with_k(args.k), args)
     result = solve_motion(kb, tracks, config, progress=_progress_printer(args.progress))
     _check_result(result.positions, "the solved positions")
@@ -220,17 +260,75 @@ def _solve_video(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solve_video_quadruped(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .quadruped.commands import result_arrays, solve_tracks
+    from .quadruped.reconstruction import QuadrupedSolverConfig
+
+    if args.bvh is not None:
+        raise InputError(
+            f"expected no --bvh with the quadruped knowledge base {args.kb} (its result is "
+            f"markers, not a skeleton), got {args.bvh}"
+        )
+    config = QuadrupedSolverConfig() if args.k is None else QuadrupedSolverConfig(k=args.k)
+    t0 = time.perf_counter()
+    result, tracks, kb = solve_tracks(args.kb, args.tracks, config)
+    seconds = time.perf_counter() - t0
+    _check_result(result.positions, "the solved positions")
+    with outputs([args.out], "result") as (npz,):
+        with open(npz, "wb") as f:
+            np.savez(f, **result_arrays(result, tracks, kb))
+    summary = {
+        "out": str(args.out),
+        "species": kb.marker_set.name,
+        "n_frames": int(len(result.positions)),
+        "n_solved": int(result.solved.sum()),
+        "n_markers": kb.marker_set.n_markers,
+        "seconds": round(seconds, 3),
+        "fps": len(result.positions) / seconds,
+    }
+    _print_json(summary)
+    return 0
+
+
+def _evaluate_video_quadruped(args: argparse.Namespace) -> int:
+    from .quadruped.commands import evaluate_clips, write_report_heatmap
+    from .quadruped.reconstruction import QuadrupedSolverConfig
+
+    _check_args(args, frames=(1, checks.MAX_FRAMES))
+    config = QuadrupedSolverConfig() if args.k is None else QuadrupedSolverConfig(k=args.k)
+    report = evaluate_clips(
+        args.kb,
+        args.clips,
+        args.views,
+        args.frames,
+        float(args.noise[0]),
+        config,
+        _progress_printer(args.progress),
+    )
+    with outputs([args.json, args.heatmap], "evaluation") as (tmp_json, tmp_png):
+        tmp_json.write_text(_json_text(report))
+        if tmp_png is not None:
+            write_report_heatmap(report, tmp_png)
+    _print_json(report["summary"])
+    return 0
+
+
 def _evaluate_video(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .evaluation.video import draw_heatmap, evaluate_video, parse_views
     from .ingest.mocap import load_clip
     from .knowledge.knowledge_base import load_knowledge_base
+    from .quadruped.commands import kb_species
     from .solve.config import load_solver_config
 
     sources = [checks.existing_file(c, "MoCap") for c in args.clips]
     _check_outputs([args.json, args.heatmap], "evaluation")
     _check_args(args, k=(1, 10**7), noise=(0.0, 1e4), seed=(0, 2**63 - 1))
+    if kb_species(args.kb) != "human":
+        return _evaluate_video_quadruped(args)
     kb = load_knowledge_base(Path(args.kb))
     clips = [load_clip(c, fps=kb.settings.fps) for c in sources]
     config = load_solver_config(args.config).with_k(args.k)
@@ -272,6 +370,11 @@ def _solve_image(args: argparse.Namespace) -> int:
     _check_outputs([args.out], "result")
     kb = load_knowledge_base(Path(args.kb))
     tracks = read_tracks(Path(args.joints))
+    if tracks.marker_set != "human":
+        raise InputError(
+            f"{args.joints}: expected marker_set 'human' (single images are solved for humans "
+            f"only), got {tracks.marker_set!r}"
+        )
     if args.robust:
         config = load_robust_image_config(args.robust_config)
         result = solve_images_robust(kb, tracks, config, progress=_progress_printer(args.progress))
@@ -441,7 +544,14 @@ def _add_kb_build(commands: argparse._SubParsersAction) -> None:
     b.add_argument("--out", required=True, help="knowledge-base folder to write")
     b.add_argument("--fps", type=float, default=30.0)
     b.add_argument("--az-step", type=float, default=10.0, help="azimuth step, degrees")
-    b.add_argument("--el-step", type=float, default=15.0, help="elevation step, degrees")
+    b.add_argument(
+        "--el-step", type=float, default=None, help="elevation step, degrees (15; dog: 10)"
+    )
+    b.add_argument(
+        "--species",
+        default="human",
+        help="human (MoCap skeletons) or a quadruped marker set of presets/quadruped (dog)",
+    )
     b.add_argument("--features", nargs="+", default=["F5"], help="feature sets to project")
     b.add_argument("--mirror", action="store_true", help="add left/right mirrored poses")
     b.add_argument(
@@ -484,6 +594,11 @@ def _add_synth(commands: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--fps", type=float, default=30.0)
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--species",
+        default="human",
+        help="human, or a quadruped marker set (dog): its normalised markers, every marker",
+    )
     s.add_argument("--out", required=True)
     s.set_defaults(func=_synth)
 
@@ -561,6 +676,9 @@ def _add_evaluate_video(commands: argparse._SubParsersAction) -> None:
         "--tracked", default="F5", help="feature set tracked in the synthetic clips (F5, seed)"
     )
     vv.add_argument("--seed", type=int, default=0)
+    vv.add_argument(
+        "--frames", type=int, default=None, help="quadruped: each clip's first frames (all)"
+    )
     vv.add_argument("--json", required=True)
     vv.add_argument("--heatmap", default=None, help="PNG of error over azimuth x elevation")
     vv.add_argument("--progress", action="store_true")

@@ -233,6 +233,7 @@ def save_quadruped_kb(kb: QuadrupedKB, folder: str | Path, inputs_digest: str = 
             np.save(tmp / f"features3d_{name}.npy", np.ascontiguousarray(arr))
         meta = {
             "format": FORMAT,
+            "species": kb.marker_set.name,
             "marker_set": kb.marker_set.path or kb.marker_set.name,
             "marker_names": list(kb.marker_names),
             "clips": kb.clips,
