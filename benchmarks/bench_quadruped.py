@@ -5,6 +5,7 @@ maps; asserts nothing.
 
     python benchmarks/bench_quadruped.py                     # the seed's 37 x 7 test views
     python benchmarks/bench_quadruped.py --views coarse      # azimuth 0-30-180 x elevation 0-20-60
+    python benchmarks/bench_quadruped.py --tracked F5        # only head and paws tracked (seed)
 
 Knowledge base: the 41 MANN dog BVH clips at 30 fps minus the held-out test clips (by clip id),
 the seed's 360 cameras (azimuth 0-10-350 x elevation 0-10-90). Test clips: their first
@@ -125,13 +126,16 @@ def retrieval_section(kb, tests, gaits_kb) -> None:
             )
 
 
-def reconstruction_section(kb, tests, azimuths, elevations, out: Path) -> dict:
+def reconstruction_section(kb, tests, azimuths, elevations, out: Path, tracked: str) -> dict:
     config = QuadrupedSolverConfig()
     t = time.perf_counter()
-    report = evaluate_quadruped(kb, tests, azimuths, elevations, config)
+    report = evaluate_quadruped(kb, tests, azimuths, elevations, config, tracked=tracked)
     seconds = time.perf_counter() - t
     s = report["summary"]
-    print(f"\n## Reconstruction: {len(azimuths)} x {len(elevations)} views, {seconds:.0f} s\n")
+    print(
+        f"\n## Reconstruction: {len(azimuths)} x {len(elevations)} views, tracked {tracked}, "
+        f"{seconds:.0f} s\n"
+    )
     print("| gait | frames (all views) | solve cm | naive baseline cm | solve better by |")
     print("|---|---:|---:|---:|---:|")
     for g in ("walk", "trot", "pace", "canter", "other", "all"):
@@ -156,7 +160,7 @@ def reconstruction_section(kb, tests, azimuths, elevations, out: Path) -> dict:
         print(f"| {name} | {e / n:.2f} | {b / n:.2f} |")
     for key, name in (("error_cm", "solve"), ("baseline_cm", "baseline")):
         grid = error_grid(report["rows"], azimuths, elevations, key)
-        path = out / f"heat_quadruped_{name}.png"
+        path = out / f"heat_quadruped_{name}{'' if tracked == 'all' else '_' + tracked}.png"
         write_heatmap(grid, azimuths, elevations, path, f"dog, {name}: mean marker error (cm)")
         print(
             f"\n{name} error by view (rows: elevation {elevations[0]:g}..{elevations[-1]:g}; "
@@ -179,6 +183,8 @@ def main() -> None:
     ap.add_argument("--kb", type=Path, default=Path("/tmp/pfv_quadruped_kb"), help="cache folder")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
     ap.add_argument("--json", type=Path, default=None, help="write every row here")
+    ap.add_argument("--tracked", default="all", help="markers tracked: all, or F5 (the seed's)")
+    ap.add_argument("--no-retrieval", action="store_true", help="skip the retrieval section")
     args = ap.parse_args()
     azimuths, elevations = (SEED_AZIMUTHS, SEED_ELEVATIONS) if args.views == "seed" else COARSE
 
@@ -204,8 +210,9 @@ def main() -> None:
     for c in tests:
         g = Counter(gait_labels(c.positions, kb.marker_set, c.fps))
         print(f"test {c.meta['clip_id']} ({c.meta['label']}): {c.n_frames} frames, {dict(g)}")
-    retrieval_section(kb, tests, gaits_kb)
-    report = reconstruction_section(kb, tests, azimuths, elevations, args.out)
+    if not args.no_retrieval:
+        retrieval_section(kb, tests, gaits_kb)
+    report = reconstruction_section(kb, tests, azimuths, elevations, args.out, args.tracked)
     print(f"\npeak memory {peak_gb():.2f} GB")
     if args.json:
         args.json.write_text(json.dumps(report, indent=1))

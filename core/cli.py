@@ -306,6 +306,7 @@ def _evaluate_video_quadruped(args: argparse.Namespace) -> int:
         float(args.noise[0]),
         config,
         _progress_printer(args.progress),
+        "all" if args.tracked is None else args.tracked,
     )
     with outputs([args.json, args.heatmap], "evaluation") as (tmp_json, tmp_png):
         tmp_json.write_text(_json_text(report))
@@ -340,7 +341,7 @@ def _evaluate_video(args: argparse.Namespace) -> int:
         noises=tuple(args.noise),
         seed=args.seed,
         progress=_progress_printer(args.progress),
-        tracked=args.tracked,
+        tracked="F5" if args.tracked is None else args.tracked,
     )
     with outputs([args.json, args.heatmap], "evaluation") as (tmp_json, tmp_png):
         tmp_json.write_text(_json_text(result))
@@ -673,7 +674,10 @@ def _add_evaluate_video(commands: argparse._SubParsersAction) -> None:
     vv.add_argument("--config", default="pfv", help="solver preset or TOML file (pfv)")
     vv.add_argument("--k", type=int, default=None)
     vv.add_argument(
-        "--tracked", default="F5", help="feature set tracked in the synthetic clips (F5, seed)"
+        "--tracked",
+        default=None,
+        help="joints tracked in the synthetic clips: a feature set (F5, the seed's, the human "
+        "default) or, for quadrupeds, 'all' markers (their default)",
     )
     vv.add_argument("--seed", type=int, default=0)
     vv.add_argument(

@@ -235,10 +235,12 @@ def evaluate_clips(
     noise_px: float = 0.0,
     config: QuadrupedSolverConfig | None = None,
     progress=None,
+    tracked: str = "all",
 ) -> dict:
     """The ch. 8 protocol on held-out clips; {"rows", "summary", "azimuths", "elevations"}.
 
-    ``frames`` keeps each clip's first frames. The clips must not be in the knowledge base
+    ``frames`` keeps each clip's first frames; ``tracked``: the markers the synthetic tracks
+    give the solver ("all" or "F5"). The clips must not be in the knowledge base
     (checked by clip id).
     """
     kb = load_quadruped_kb(kb_folder)
@@ -254,7 +256,9 @@ def evaluate_clips(
                 f"got markers {list(c.marker_names)}"
             )
         clips.append(c)
-    report = evaluate_quadruped(kb, clips, azimuths, elevations, config, noise_px, progress)
+    report = evaluate_quadruped(
+        kb, clips, azimuths, elevations, config, noise_px, progress, tracked
+    )
     report["azimuths"], report["elevations"] = list(azimuths), list(elevations)
     report["species"] = kb.marker_set.name
     return report

@@ -11,6 +11,10 @@ pose relative to the root joint (the marker Withers)" over all markers (eq. 4.13
 seed's alignment: both poses normalised (withers at the origin, sacrum on the x-z plane).
 Frames are grouped by gait (``gait.gait_labels``: walk, trot, pace, canter, other).
 
+``tracked`` says which markers the synthetic tracks give the solver: "all" (every marker of the
+set, as the Blender marker set places them) or "F5" (the feature markers only, the seed's
+protocol). Retrieval, and so the baseline, uses the feature markers either way.
+
 ``write_heatmap`` draws the error over azimuth x elevation as a PNG with OpenCV (Fig. 8.8).
 """
 
@@ -72,6 +76,17 @@ def synthetic_tracks(
     return pts
 
 
+def tracked_markers(kb: QuadrupedKB, tracked: str) -> tuple[str, ...]:
+    """The markers of the synthetic tracks: "all" of the set or the "F5" feature markers."""
+    if tracked == "all":
+        return kb.marker_names
+    if tracked in kb.feature_joints:
+        return tuple(kb.feature_joints[tracked])
+    raise InputError(
+        f"expected tracked markers 'all' or {sorted(kb.feature_joints)}, got {tracked!r}"
+    )
+
+
 def per_frame_error_cm(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
     """(M,) mean marker distance in centimetres of normalised poses (M, n_markers, 3)."""
     return 100.0 * np.linalg.norm(np.asarray(pred) - np.asarray(true), axis=-1).mean(axis=-1)
@@ -86,15 +101,18 @@ def evaluate_view(
     config: QuadrupedSolverConfig,
     noise_px: float = 0.0,
     rng: np.random.Generator | None = None,
+    tracked: str = "all",
 ) -> dict:
     """One clip seen from one view: solve and baseline errors overall and per gait, solve fps.
 
     Parameters
     ----------
     truth : (M, n_markers, 3) the clip's normalised poses; gaits : (M,) its gait labels.
+    tracked : "all" markers or the "F5" feature markers in the tracks.
     """
     tracks = synthetic_tracks(truth, azimuth, elevation, noise_px=noise_px, rng=rng)
-    names = kb.marker_names
+    names = tracked_markers(kb, tracked)
+    tracks = tracks[:, kb.marker_set.index(names)]
     start = time.perf_counter()
     result = solve_quadruped(kb, tracks, names, config)
     seconds = time.perf_counter() - start
@@ -126,6 +144,7 @@ def evaluate_quadruped(
     config: QuadrupedSolverConfig | None = None,
     noise_px: float = 0.0,
     progress=None,
+    tracked: str = "all",
 ) -> dict:
     """The protocol over held-out clips and a grid of views.
 
@@ -136,6 +155,7 @@ def evaluate_quadruped(
     """
     config = config or QuadrupedSolverConfig()
     check_held_out(kb, clips)
+    tracked_markers(kb, tracked)
     rng = np.random.default_rng(0)
     rows = []
     views = [(a, e) for e in elevations for a in azimuths]
@@ -143,8 +163,8 @@ def evaluate_quadruped(
         truth = normalise_poses(clip.positions, kb.marker_set)[0]
         gaits = gait_labels(clip.positions, kb.marker_set, clip.fps)
         for vi, (a, e) in enumerate(views):
-            row = evaluate_view(kb, truth, gaits, a, e, config, noise_px, rng)
-            rows.append({"clip": clip.meta.get("clip_id", clip.name), **row})
+            row = evaluate_view(kb, truth, gaits, a, e, config, noise_px, rng, tracked)
+            rows.append({"clip": clip.meta.get("clip_id", clip.name), "tracked": tracked, **row})
             if progress:
                 progress((ci * len(views) + vi + 1) / (len(clips) * len(views)), rows[-1])
     return {"rows": rows, "summary": summarise(rows)}

@@ -17,15 +17,18 @@ Per video frame t with all feature markers (F5: head and paws) tracked:
 
    - prior E_p: the Mahalanobis distance of X~ from the neighbours' mean in the PCA subspace,
      sum_v c_v^2 / lambda_v (eq. 8.3 as a squared norm, not squared twice), sigma = 1;
-   - control E_c: the projected feature markers against the tracks, both centred on their
-     centroid (the seed's normalisation of F5^vid), in metres (pixels / scale), sigma =
-     ``control_sigma_m``;
+   - control E_c: the projected markers against the tracks, both centred on their centroid (the
+     seed's normalisation of F5^vid), in metres (pixels / scale), sigma = ``control_sigma_m``.
+     The seed tracks F5 only; here every marker of the set that is tracked in the frame counts
+     (``control = "tracked"``, as the human video solver's control term takes every tracked
+     joint), or only the feature markers (``control = "features"``, the seed's);
    - smoothness E_s: X~_t - 2 X^_{t-1} + X^_{t-2} over all markers, sigma = ``smooth_sigma_m``.
 
-Online: frame t uses only frames up to t, except the camera, estimated over the whole clip first
-as the human video solver does (the seed estimates its scale from the first frames). Frames
-without every feature marker get no retrieval; their poses are bridged by linear interpolation
-between the solved frames on either side (held at the ends).
+Retrieval always uses the feature markers (F5); the scale is fitted on the markers of the
+control term. Online: frame t uses only frames up to t, except the camera, estimated over the
+whole clip first as the human video solver does (the seed estimates its scale from the first
+frames). Frames without every feature marker get no retrieval; their poses are bridged by
+linear interpolation between the solved frames on either side (held at the ends).
 
 The output is normalised (withers at the origin, sacrum on the x-z plane, ``normalisation.py``).
 """
@@ -54,6 +57,10 @@ class QuadrupedSolverConfig:
     28 views): V = 6 against 4 / 8 / 12 / 20, sigma_c = 3 cm against 0.3 / 1 / 2 / 5 / 100 cm,
     sigma_s = 3 cm against 0.3 / 1 cm, a view window of 10 degrees against 5 / 20 / 360 (all
     neighbours), all K nodes kept by the graph (k_hat 64 lost 27 % on sitting and standing).
+    control: "tracked" (every tracked marker in the control term and the scale fit) or
+    "features" (the feature markers only, the seed's). On the validation clips with every
+    marker tracked, "tracked" gained 27 % over the baseline against 11 % for "features"
+    (sitting and standing: 26 % against 1 %).
     """
 
     k: int = K_NEIGHBOURS
@@ -67,8 +74,11 @@ class QuadrupedSolverConfig:
     smooth_sigma_m: float = 0.03
     view_window_deg: float = 10.0
     min_neighbours: int = 16
+    control: str = "tracked"
 
     def __post_init__(self) -> None:
+        if self.control not in ("tracked", "features"):
+            raise InputError(f"expected control 'tracked' or 'features', got {self.control!r}")
         for name in ("k", "k_hat", "window", "n_components", "min_neighbours"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -133,6 +143,18 @@ def check_tracks(kb: QuadrupedKB, points: np.ndarray, marker_names, fps: float |
     return p[:, [names.index(m) for m in wanted]]
 
 
+def control_tracks(kb: QuadrupedKB, points: np.ndarray, marker_names, config) -> tuple:
+    """(M, C, 2) the tracked columns of the control term and their (C,) marker indices in the
+    marker set: every tracked marker of the set, or only the feature markers."""
+    names = tuple(marker_names)
+    if config.control == "features":
+        wanted = next(iter(kb.feature_joints.values()))
+    else:
+        wanted = tuple(m for m in kb.marker_names if m in names)
+    p = np.asarray(points, dtype=np.float64)[:, [names.index(m) for m in wanted]]
+    return p, kb.marker_set.index(wanted)
+
+
 def retrieve_neighbours(kb: QuadrupedKB, points: np.ndarray, k: int):
     """kNN of the complete frames of (M, F, 2) feature tracks: poses, cameras, distances (M, k)
     (-1 / inf in incomplete frames) and valid (M,)."""
@@ -187,9 +209,9 @@ def solve_quadruped(
         )
     sel = lng_select(kb, poses, distances, cameras, config.window, config.k_hat, valid)
     azimuth, elevation = vote_views(kb.cameras, sel.cameras, sel.weights, valid)
-    fidx = kb.marker_set.index(markers)
-    mean_feat = _mean_feature_pose(kb, sel, valid, azimuth, fidx)
-    scale, _ = fit_scale_and_root(feat, mean_feat, azimuth, elevation)
+    ctrl, cidx = control_tracks(kb, points, marker_names, config)
+    mean_ctrl = _mean_feature_pose(kb, sel, valid, azimuth, cidx)
+    scale, _ = fit_scale_and_root(ctrl, mean_ctrl, azimuth, elevation)
     out = np.full((len(feat), kb.marker_set.n_markers, 3), np.nan)
     history: list[np.ndarray] = []
     for t in np.flatnonzero(valid):
@@ -199,8 +221,9 @@ def solve_quadruped(
         nbrs = aligned_neighbours(kb, sel.poses[t, ok], sel.cameras[t, ok], azimuth[t])
         model = fit_marker_model(nbrs, sel.weights[t, ok], config.n_components)
         axes = camera_axes(azimuth[t], elevation[t])
-        target = (feat[t] - feat[t].mean(axis=0)) / scale[t]
-        out[t] = _solve_frame(model, axes, fidx, target, history[-2:], config)
+        seen = np.isfinite(ctrl[t]).all(axis=1)  # the feature markers always are
+        target = (ctrl[t, seen] - ctrl[t, seen].mean(axis=0)) / scale[t]
+        out[t] = _solve_frame(model, axes, cidx[seen], target, history[-2:], config)
         history.append(out[t].ravel())
     out = _bridge_gaps(out, valid)
     normalised = normalise_poses(out, kb.marker_set)[0]

@@ -61,12 +61,21 @@ def test_marker_model_round_trip():
 
 
 @needs_data
-def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(small_kb, held_out):
+@pytest.mark.parametrize(
+    ("control", "at_most", "worst_cm"),
+    # Measured (sums over the four views, cm): features 11.67 against 15.08 for the baseline
+    # (23 % better), tracked 8.75 (42 %); the worst view 5.36 and 2.86 cm.
+    [("features", 0.85, 6.0), ("tracked", 0.65, 3.5)],
+)
+def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(
+    small_kb, held_out, control, at_most, worst_cm
+):
     truth = normalise_poses(held_out.positions, small_kb.marker_set)[0]
+    config = QuadrupedSolverConfig(control=control)
     solve, base = [], []
     for az, el in VIEWS:
         tracks = synthetic_tracks(truth, az, el, noise_px=1.0, rng=np.random.default_rng(0))
-        result = solve_quadruped(small_kb, tracks, small_kb.marker_names, fps=30.0)
+        result = solve_quadruped(small_kb, tracks, small_kb.marker_names, config, fps=30.0)
         assert result.solved.all()
         d_az = np.abs((result.azimuth - az + 180.0) % 360.0 - 180.0)
         assert np.median(d_az) < 12.0  # the view is voted right
@@ -76,9 +85,8 @@ def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(small_kb, held_ou
                 naive_baseline(small_kb, tracks, small_kb.marker_names), truth
             ).mean()
         )
-    # Measured: 11.67 cm summed over the four views against 15.08 for the baseline (23 %).
-    assert sum(solve) <= 0.85 * sum(base), (solve, base)
-    assert max(solve) < 6.0
+    assert sum(solve) <= at_most * sum(base), (solve, base)
+    assert max(solve) < worst_cm
 
 
 @needs_data
