@@ -33,7 +33,7 @@ linear interpolation between the solved frames on either side (held at the ends)
 The output is normalised (withers at the origin, sacrum on the x-z plane, ``normalisation.py``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -45,6 +45,9 @@ from .knowledge_base import QuadrupedKB
 from .marker_model import fit_marker_model
 from .normalisation import normalise_poses, rotation_z
 from .retrieval import K_NEIGHBOURS, LNG_WINDOW, lng_select, retriever_2d
+
+_CONTROL_DEFAULTS = {"features": (6, 0.03), "tracked": (14, 0.01)}
+"""control mode -> (n_components, control_sigma_m) when the config leaves them None."""
 
 
 @dataclass(frozen=True)
@@ -58,37 +61,58 @@ class QuadrupedSolverConfig:
     sigma_s = 3 cm against 0.3 / 1 cm, a view window of 10 degrees against 5 / 20 / 360 (all
     neighbours), all K nodes kept by the graph (k_hat 64 lost 27 % on sitting and standing).
     control: "tracked" (every tracked marker in the control term and the scale fit) or
-    "features" (the feature markers only, the seed's). On the validation clips with every
-    marker tracked, "tracked" gained 27 % over the baseline against 11 % for "features"
-    (sitting and standing: 26 % against 1 %).
+    "features" (the feature markers only, the seed's). n_components and control_sigma_m left
+    None take the defaults of the markers in the control term (``resolved``): V = 6 and 3 cm
+    for the feature markers alone (above), V = 14 and 1 cm for more, chosen on the same
+    validation clips (28 views, every marker tracked; better than the baseline by, walk / trot
+    / canter / other / all): V 6, 3 cm
+    13 / 43 / 26 / 30 / 30 %; V 6, 1 cm 17 / 47 / 32 / 36 / 36 %; V 10, 1 cm 20 / 49 / 35 / 37 /
+    38 %; V 14, 1 cm 22 / 51 / 36 / 37 / 38 %; V 10, 0.5 cm 19 / 48 / 35 / 35 / 37 %; V 12,
+    1.5 cm 20 / 49 / 34 / 37 / 37 %. "features" on them: 8 / 37 / 17 / 1 / 11 %.
     """
 
     k: int = K_NEIGHBOURS
     k_hat: int = K_NEIGHBOURS
     window: int = LNG_WINDOW
-    n_components: int = 6
+    n_components: int | None = None
     w_prior: float = 1.0
     w_control: float = 0.75
     w_smooth: float = 0.05
-    control_sigma_m: float = 0.03
+    control_sigma_m: float | None = None
     smooth_sigma_m: float = 0.03
     view_window_deg: float = 10.0
     min_neighbours: int = 16
     control: str = "tracked"
 
     def __post_init__(self) -> None:
-        if self.control not in ("tracked", "features"):
+        if self.control not in _CONTROL_DEFAULTS:
             raise InputError(f"expected control 'tracked' or 'features', got {self.control!r}")
         for name in ("k", "k_hat", "window", "n_components", "min_neighbours"):
             value = getattr(self, name)
+            if value is None and name == "n_components":
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"expected {name} a whole number >= 1, got {value!r}")
         for name in ("w_prior", "w_control", "w_smooth"):
             if not getattr(self, name) >= 0:
                 raise InputError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         for name in ("control_sigma_m", "smooth_sigma_m"):
+            if name == "control_sigma_m" and self.control_sigma_m is None:
+                continue
             if not getattr(self, name) > 0:
                 raise InputError(f"expected {name} > 0 metres, got {getattr(self, name)!r}")
+
+    def resolved(self, n_control: int, n_features: int) -> "QuadrupedSolverConfig":
+        """This config with n_components and control_sigma_m set: given values stay, None takes
+        the default of a control term over the feature markers alone (``n_control`` ==
+        ``n_features`` or control "features") or over more markers."""
+        mode = "features" if self.control == "features" or n_control <= n_features else "tracked"
+        v, sigma = _CONTROL_DEFAULTS[mode]
+        return replace(
+            self,
+            n_components=v if self.n_components is None else self.n_components,
+            control_sigma_m=sigma if self.control_sigma_m is None else self.control_sigma_m,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,6 +234,7 @@ def solve_quadruped(
     sel = lng_select(kb, poses, distances, cameras, config.window, config.k_hat, valid)
     azimuth, elevation = vote_views(kb.cameras, sel.cameras, sel.weights, valid)
     ctrl, cidx = control_tracks(kb, points, marker_names, config)
+    config = config.resolved(len(cidx), len(markers))
     mean_ctrl = _mean_feature_pose(kb, sel, valid, azimuth, cidx)
     scale, _ = fit_scale_and_root(ctrl, mean_ctrl, azimuth, elevation)
     out = np.full((len(feat), kb.marker_set.n_markers, 3), np.nan)

@@ -50,6 +50,23 @@ def held_out():
     return type(clip)(clip.positions[:150], clip.marker_names, clip.fps, clip.name, clip.meta)
 
 
+def test_the_model_size_and_control_sigma_follow_the_tracked_markers():
+    config = QuadrupedSolverConfig()
+    assert (config.n_components, config.control_sigma_m) == (None, None)
+    f5 = config.resolved(5, 5)
+    every = config.resolved(17, 5)
+    assert (f5.n_components, f5.control_sigma_m) == (6, 0.03)
+    assert (every.n_components, every.control_sigma_m) == (14, 0.01)
+    seed = QuadrupedSolverConfig(control="features").resolved(17, 5)
+    assert (seed.n_components, seed.control_sigma_m) == (6, 0.03)
+    given = QuadrupedSolverConfig(n_components=8, control_sigma_m=0.02).resolved(17, 5)
+    assert (given.n_components, given.control_sigma_m) == (8, 0.02)
+    with pytest.raises(InputError, match=r"expected control 'tracked' or 'features', got 'all'"):
+        QuadrupedSolverConfig(control="all")
+    with pytest.raises(InputError, match=r"expected n_components a whole number >= 1, got 0"):
+        QuadrupedSolverConfig(n_components=0)
+
+
 def test_marker_model_round_trip():
     rng = np.random.default_rng(0)
     poses = rng.normal(size=(40, 17, 3))
@@ -64,8 +81,8 @@ def test_marker_model_round_trip():
 @pytest.mark.parametrize(
     ("control", "at_most", "worst_cm"),
     # Measured (sums over the four views, cm): features 11.67 against 15.08 for the baseline
-    # (23 % better), tracked 8.75 (42 %); the worst view 5.36 and 2.86 cm.
-    [("features", 0.85, 6.0), ("tracked", 0.65, 3.5)],
+    # (23 % better), tracked (all 17 markers) 7.83 (48 %); the worst view 5.36 and 2.21 cm.
+    [("features", 0.85, 6.0), ("tracked", 0.6, 3.0)],
 )
 def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(
     small_kb, held_out, control, at_most, worst_cm
