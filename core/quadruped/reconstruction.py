@@ -38,7 +38,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..body.projection import camera_axes
+from ..body.projection import camera_axes, normalize_2d
 from ..errors import InputError
 from ..solve.camera import fit_scale_and_root, vote_views
 from .knowledge_base import QuadrupedKB
@@ -60,6 +60,12 @@ class QuadrupedSolverConfig:
     28 views): V = 6 against 4 / 8 / 12 / 20, sigma_c = 3 cm against 0.3 / 1 / 2 / 5 / 100 cm,
     sigma_s = 3 cm against 0.3 / 1 cm, a view window of 10 degrees against 5 / 20 / 360 (all
     neighbours), all K nodes kept by the graph (k_hat 64 lost 27 % on sitting and standing).
+    rerank_pool: with more than the feature markers tracked, retrieve this many (pose, camera)
+    rows on F5 and keep the k whose projection of every tracked marker is nearest the tracks
+    (``rerank_neighbours``); 0: the k nearest on F5 alone. On the validation clips (every marker
+    tracked, V = 14, 1 cm) a pool of 1024 gained 50 % over the baseline against 38 % without
+    (walk 39 / trot 58 / canter 48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per
+    second against 201 on the loaded machine.
     control: "tracked" (every tracked marker in the control term and the scale fit) or
     "features" (the feature markers only, the seed's). n_components and control_sigma_m left
     None take the defaults of the markers in the control term (``resolved``): V = 6 and 3 cm
@@ -83,10 +89,15 @@ class QuadrupedSolverConfig:
     view_window_deg: float = 10.0
     min_neighbours: int = 16
     control: str = "tracked"
+    rerank_pool: int = 1024
 
     def __post_init__(self) -> None:
         if self.control not in _CONTROL_DEFAULTS:
             raise InputError(f"expected control 'tracked' or 'features', got {self.control!r}")
+        if isinstance(self.rerank_pool, bool) or not isinstance(self.rerank_pool, int):
+            raise InputError(f"expected rerank_pool a whole number >= 0, got {self.rerank_pool!r}")
+        if self.rerank_pool < 0:
+            raise InputError(f"expected rerank_pool a whole number >= 0, got {self.rerank_pool!r}")
         for name in ("k", "k_hat", "window", "n_components", "min_neighbours"):
             value = getattr(self, name)
             if value is None and name == "n_components":
@@ -193,6 +204,35 @@ def retrieve_neighbours(kb: QuadrupedKB, points: np.ndarray, k: int):
     return poses, cameras, distances, valid
 
 
+def rerank_neighbours(kb: QuadrupedKB, ctrl, cidx, poses, cameras, valid, k: int):
+    """The k of each frame's retrieved rows whose projection of the tracked markers is nearest.
+
+    Parameters
+    ----------
+    ctrl : (M, C, 2) tracks of the markers ``cidx`` (C,), NaN where missing.
+    poses, cameras : (M, K') retrieved pose and camera indices; valid : (M,).
+
+    Returns
+    -------
+    poses, cameras, distances (M, k): both sides normalised as the 2D features are
+    (``normalize_2d``), distances the Euclidean norm over the markers tracked in the frame.
+    """
+    out_p = np.full((len(poses), k), -1, dtype=np.int64)
+    out_c = np.full((len(poses), k), -1, dtype=np.int64)
+    out_d = np.full((len(poses), k), np.inf)
+    for t in np.flatnonzero(valid):
+        seen = np.isfinite(ctrl[t]).all(axis=1)
+        cams = kb.cameras[cameras[t]]
+        axes = camera_axes(cams[:, 0], cams[:, 1])  # (K', 2, 3)
+        marks = np.asarray(kb.positions[poses[t]], dtype=np.float64)[:, cidx[seen]]
+        proj = normalize_2d(np.einsum("kmj,kdj->kmd", marks, axes), kb.normalisation)
+        target = normalize_2d(ctrl[t, seen], kb.normalisation)
+        d = np.sqrt(((proj - target) ** 2).sum(axis=(1, 2)))
+        best = np.argsort(d, kind="stable")[:k]
+        out_p[t], out_c[t], out_d[t] = poses[t, best], cameras[t, best], d[best]
+    return out_p, out_c, out_d
+
+
 def aligned_neighbours(kb: QuadrupedKB, poses, cameras, azimuth: float) -> np.ndarray:
     """(K, n_markers, 3) neighbour poses turned from their cameras' azimuths to ``azimuth``."""
     turn = np.radians(azimuth - kb.cameras[cameras, 0])
@@ -223,9 +263,15 @@ def solve_quadruped(
     """
     config = config or QuadrupedSolverConfig()
     feat = check_tracks(kb, points, marker_names, fps)
-    k = min(config.k, kb.n_poses * kb.n_cameras)
-    poses, cameras, distances, valid = retrieve_neighbours(kb, feat, k)
     markers = next(iter(kb.feature_joints.values()))
+    ctrl, cidx = control_tracks(kb, points, marker_names, config)
+    config = config.resolved(len(cidx), len(markers))
+    k = min(config.k, kb.n_poses * kb.n_cameras)
+    rerank = config.rerank_pool > k and len(cidx) > len(markers)
+    pool = min(config.rerank_pool, kb.n_poses * kb.n_cameras) if rerank else k
+    poses, cameras, distances, valid = retrieve_neighbours(kb, feat, pool)
+    if rerank:
+        poses, cameras, distances = rerank_neighbours(kb, ctrl, cidx, poses, cameras, valid, k)
     if not valid.any():
         raise InputError(
             f"expected at least one frame with every feature marker {list(markers)} tracked, "
@@ -233,8 +279,6 @@ def solve_quadruped(
         )
     sel = lng_select(kb, poses, distances, cameras, config.window, config.k_hat, valid)
     azimuth, elevation = vote_views(kb.cameras, sel.cameras, sel.weights, valid)
-    ctrl, cidx = control_tracks(kb, points, marker_names, config)
-    config = config.resolved(len(cidx), len(markers))
     mean_ctrl = _mean_feature_pose(kb, sel, valid, azimuth, cidx)
     scale, _ = fit_scale_and_root(ctrl, mean_ctrl, azimuth, elevation)
     out = np.full((len(feat), kb.marker_set.n_markers, 3), np.nan)

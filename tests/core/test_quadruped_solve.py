@@ -81,8 +81,9 @@ def test_marker_model_round_trip():
 @pytest.mark.parametrize(
     ("control", "at_most", "worst_cm"),
     # Measured (sums over the four views, cm): features 11.67 against 15.08 for the baseline
-    # (23 % better), tracked (all 17 markers) 7.83 (48 %); the worst view 5.36 and 2.21 cm.
-    [("features", 0.85, 6.0), ("tracked", 0.6, 3.0)],
+    # (23 % better), tracked (all 17 markers, reranked) 6.65 (56 %); the worst view 5.36 and
+    # 1.94 cm.
+    [("features", 0.85, 6.0), ("tracked", 0.55, 2.5)],
 )
 def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(
     small_kb, held_out, control, at_most, worst_cm
@@ -159,3 +160,23 @@ def test_bad_tracks_get_one_clear_message(small_kb, held_out):
         check_held_out(small_kb, [read_quadruped(MANN / "D1_009_KAN01_002.bvh")])
     with pytest.raises(InputError, match=r"expected n_components a whole number >= 1, got 0"):
         QuadrupedSolverConfig(n_components=0)
+
+
+@needs_data
+def test_rerank_puts_the_pose_whose_every_marker_fits_first(small_kb):
+    from core.quadruped.reconstruction import control_tracks, rerank_neighbours, retrieve_neighbours
+
+    config = QuadrupedSolverConfig()
+    pose, camera = 1234, 17  # a knowledge-base pose seen by one of its own cameras
+    az, el = small_kb.cameras[camera]
+    truth = np.asarray(small_kb.positions[pose : pose + 1], dtype=np.float64)
+    tracks = synthetic_tracks(truth, az, el)
+    feat = tracks[:, small_kb.marker_set.index(small_kb.feature_joints["F5"])]
+    poses, cameras, _, valid = retrieve_neighbours(small_kb, feat, 512)
+    ctrl, cidx = control_tracks(small_kb, tracks, small_kb.marker_names, config)
+    assert len(cidx) == 17
+    p, c, d = rerank_neighbours(small_kb, ctrl, cidx, poses, cameras, valid, 64)
+    assert p.shape == (1, 64) and (p[0, 0], c[0, 0]) == (pose, camera)
+    assert d[0, 0] < 1e-6 and np.all(np.diff(d[0]) >= 0)
+    pairs = set(zip(poses[0].tolist(), cameras[0].tolist(), strict=True))
+    assert set(zip(p[0].tolist(), c[0].tolist(), strict=True)) <= pairs
