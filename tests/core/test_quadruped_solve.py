@@ -50,6 +50,23 @@ def held_out():
     return type(clip)(clip.positions[:150], clip.marker_names, clip.fps, clip.name, clip.meta)
 
 
+def test_the_model_size_and_control_sigma_follow_the_tracked_markers():
+    config = QuadrupedSolverConfig()
+    assert (config.n_components, config.control_sigma_m) == (None, None)
+    f5 = config.resolved(5, 5)
+    every = config.resolved(17, 5)
+    assert (f5.n_components, f5.control_sigma_m) == (6, 0.03)
+    assert (every.n_components, every.control_sigma_m) == (14, 0.01)
+    seed = QuadrupedSolverConfig(control="features").resolved(17, 5)
+    assert (seed.n_components, seed.control_sigma_m) == (6, 0.03)
+    given = QuadrupedSolverConfig(n_components=8, control_sigma_m=0.02).resolved(17, 5)
+    assert (given.n_components, given.control_sigma_m) == (8, 0.02)
+    with pytest.raises(InputError, match=r"expected control 'tracked' or 'features', got 'all'"):
+        QuadrupedSolverConfig(control="all")
+    with pytest.raises(InputError, match=r"expected n_components a whole number >= 1, got 0"):
+        QuadrupedSolverConfig(n_components=0)
+
+
 def test_marker_model_round_trip():
     rng = np.random.default_rng(0)
     poses = rng.normal(size=(40, 17, 3))
@@ -61,12 +78,22 @@ def test_marker_model_round_trip():
 
 
 @needs_data
-def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(small_kb, held_out):
+@pytest.mark.parametrize(
+    ("control", "at_most", "worst_cm"),
+    # Measured (sums over the four views, cm): features 11.67 against 15.08 for the baseline
+    # (23 % better), tracked (all 17 markers, reranked) 6.65 (56 %); the worst view 5.36 and
+    # 1.94 cm.
+    [("features", 0.85, 6.0), ("tracked", 0.55, 2.5)],
+)
+def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(
+    small_kb, held_out, control, at_most, worst_cm
+):
     truth = normalise_poses(held_out.positions, small_kb.marker_set)[0]
+    config = QuadrupedSolverConfig(control=control)
     solve, base = [], []
     for az, el in VIEWS:
         tracks = synthetic_tracks(truth, az, el, noise_px=1.0, rng=np.random.default_rng(0))
-        result = solve_quadruped(small_kb, tracks, small_kb.marker_names, fps=30.0)
+        result = solve_quadruped(small_kb, tracks, small_kb.marker_names, config, fps=30.0)
         assert result.solved.all()
         d_az = np.abs((result.azimuth - az + 180.0) % 360.0 - 180.0)
         assert np.median(d_az) < 12.0  # the view is voted right
@@ -76,9 +103,8 @@ def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(small_kb, held_ou
                 naive_baseline(small_kb, tracks, small_kb.marker_names), truth
             ).mean()
         )
-    # Measured: 11.67 cm summed over the four views against 15.08 for the baseline (23 %).
-    assert sum(solve) <= 0.85 * sum(base), (solve, base)
-    assert max(solve) < 6.0
+    assert sum(solve) <= at_most * sum(base), (solve, base)
+    assert max(solve) < worst_cm
 
 
 @needs_data
@@ -134,3 +160,23 @@ def test_bad_tracks_get_one_clear_message(small_kb, held_out):
         check_held_out(small_kb, [read_quadruped(MANN / "D1_009_KAN01_002.bvh")])
     with pytest.raises(InputError, match=r"expected n_components a whole number >= 1, got 0"):
         QuadrupedSolverConfig(n_components=0)
+
+
+@needs_data
+def test_rerank_puts_the_pose_whose_every_marker_fits_first(small_kb):
+    from core.quadruped.reconstruction import control_tracks, rerank_neighbours, retrieve_neighbours
+
+    config = QuadrupedSolverConfig()
+    pose, camera = 1234, 17  # a knowledge-base pose seen by one of its own cameras
+    az, el = small_kb.cameras[camera]
+    truth = np.asarray(small_kb.positions[pose : pose + 1], dtype=np.float64)
+    tracks = synthetic_tracks(truth, az, el)
+    feat = tracks[:, small_kb.marker_set.index(small_kb.feature_joints["F5"])]
+    poses, cameras, _, valid = retrieve_neighbours(small_kb, feat, 512)
+    ctrl, cidx = control_tracks(small_kb, tracks, small_kb.marker_names, config)
+    assert len(cidx) == 17
+    p, c, d = rerank_neighbours(small_kb, ctrl, cidx, poses, cameras, valid, 64)
+    assert p.shape == (1, 64) and (p[0, 0], c[0, 0]) == (pose, camera)
+    assert d[0, 0] < 1e-6 and np.all(np.diff(d[0]) >= 0)
+    pairs = set(zip(poses[0].tolist(), cameras[0].tolist(), strict=True))
+    assert set(zip(p[0].tolist(), c[0].tolist(), strict=True)) <= pairs
