@@ -121,8 +121,14 @@ def load_preset(
     ------
     InputError : one line naming the file and the field, expected vs got.
     """
+    return check_preset(path, read_toml(path, what), schema, format)
+
+
+def check_preset(path: str | Path, data: dict, schema: Table, format: str | None = None) -> dict:
+    """Check a preset's parsed table against ``schema`` as :func:`load_preset` does; ``path``
+    (a file or just its name) labels the errors. Returns ``data`` without its ``format`` key
+    when ``format`` is given."""
     path = Path(path)
-    data = read_toml(path, what)
     if format is not None:
         if data.get("format") != format:
             raise InputError(f"{path.name}: expected format {format!r}, got {data.get('format')!r}")

@@ -7,17 +7,33 @@ segments, virtual markers computed from others and the feature sets (F5: head an
 *source preset* (``presets/quadruped/sources/<name>.toml``, ``pose_from_video.quadruped_source/1``)
 maps one source's joints onto a marker set - a joint name, ``{between = [a, b], t = 0.5}`` or
 ``{mean = [a, b, ...]}`` as ``presets/skeletons/*.toml`` do for humans - and gives its reader,
-units and up axis. Every bad key or value raises one ``InputError`` naming the file.
+units and up axis. Both are read by the project's one preset loader (``core.presets``): every
+bad key or value raises one ``InputError`` naming the file and the field.
+
+A marker set's ``[bones]`` table joins its markers into the bones of the marker armature a
+solve becomes in Blender: ``name = {head = "marker", tail = "marker", parent = "bone"}``, parents
+first, ``parent = ""`` (or none) for a child of the root bone at the root marker.
 """
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..presets import PRESETS_DIR
+from ..presets import (
+    INTEGER,
+    NON_NEGATIVE,
+    POSITIVE,
+    PRESETS_DIR,
+    STRING,
+    STRINGS,
+    Table,
+    Value,
+    check_preset,
+    one_of,
+    read_toml,
+)
 
 MARKER_SET_FORMAT = "pose_from_video.quadruped_markers/1"
 SOURCE_FORMAT = "pose_from_video.quadruped_source/1"
@@ -25,34 +41,67 @@ PRESET_DIR = PRESETS_DIR / "quadruped"
 SOURCE_DIR = PRESET_DIR / "sources"
 READERS = ("bvh", "deepmimic_dog3d", "keypoint_csv", "marker_csv")
 
-_SET_KEYS = {
-    "format": str,
-    "name": str,
-    "description": str,
-    "markers": list,
-    "root": str,
-    "heading": str,
-    "paws": list,
-    "mirror": list,
-    "segments": list,
-    "virtual": dict,
-    "features": dict,
-}
-_SET_REQUIRED = ("format", "name", "markers", "root", "heading", "paws", "features")
-_SOURCE_KEYS = {
-    "format": str,
-    "name": str,
-    "description": str,
-    "reader": str,
-    "marker_set": str,
-    "unit_scale": (int, float),
-    "up_axis": str,
-    "fps": (int, float),
-    "points": list,
-    "markers": dict,
-    "clips": dict,
-}
-_SOURCE_REQUIRED = ("format", "name", "reader", "marker_set", "unit_scale", "up_axis", "markers")
+_PAIRS = Value("a list of [a, b] pairs", lambda x: isinstance(x, list))
+_SPEC_WORDS = "a joint name, {between = [a, b], t = 0.5} or {mean = [a, ...]}"
+_SPEC = Value(_SPEC_WORDS, lambda x: isinstance(x, str | dict))
+_BONE = Table(
+    keys={"head": STRING, "tail": STRING, "parent": STRING},
+    required=("head", "tail"),
+    expected='a table {head = "marker", tail = "marker", parent = "bone"}',
+)
+MARKER_SET_SCHEMA = Table(
+    keys={
+        "name": STRING,
+        "description": STRING,
+        "markers": STRINGS,
+        "root": STRING,
+        "heading": STRING,
+        "paws": STRINGS,
+        "mirror": _PAIRS,
+        "segments": _PAIRS,
+        "virtual": Table(values=_SPEC, expected="a table of marker = spec"),
+        "features": Table(
+            values=STRINGS, expected="a non-empty table of set = [markers]", non_empty=True
+        ),
+        "bones": Table(values=_BONE, expected="a non-empty table of bones", non_empty=True),
+    },
+    required=("name", "markers", "root", "heading", "paws", "features"),
+)
+"""A marker set (presets/quadruped/NAME.toml), fields as :class:`MarkerSet`."""
+
+SOURCE_SCHEMA = Table(
+    keys={
+        "name": STRING,
+        "description": STRING,
+        "reader": one_of(*READERS),
+        "marker_set": STRING,
+        "unit_scale": POSITIVE,
+        "up_axis": one_of("y", "z"),
+        "fps": NON_NEGATIVE,
+        "points": STRINGS,
+        "markers": Table(values=_SPEC, expected="a table of marker = spec", non_empty=True),
+        "clips": Table(
+            values=Table(
+                keys={"clip_id": STRING, "first_frame": INTEGER},
+                required=("clip_id", "first_frame"),
+                expected='a table {clip_id = "...", first_frame = n >= 0}',
+            )
+        ),
+    },
+    required=("name", "reader", "marker_set", "unit_scale", "up_axis", "markers"),
+)
+"""A source preset (presets/quadruped/sources/NAME.toml), fields as :class:`SourcePreset`."""
+
+
+@dataclass(frozen=True)
+class MarkerBone:
+    """One bone of a marker set's armature: from marker ``head`` to marker ``tail``, child of
+    bone ``parent`` ("" for the armature's root bone, which sits at the root marker)."""
+
+    name: str
+    head: str
+    tail: str
+    parent: str = ""
 
 
 @dataclass(frozen=True)
@@ -64,6 +113,8 @@ class MarkerSet:
     the x-z plane (sacrum). paws: left front, right front, left hind, right hind.
     mirror: left/right pairs; segments: pairs on one rigid segment; virtual: marker -> spec
     computed from other markers of the set; features: set name -> markers.
+    bones: the marker armature's bones (``pose_from_video/quadruped/armature.py``), parents
+    first; every physical marker is the head or tail of one of them.
     """
 
     name: str
@@ -75,6 +126,7 @@ class MarkerSet:
     mirror: tuple[tuple[str, str], ...] = ()
     segments: tuple[tuple[str, str], ...] = ()
     virtual: dict = field(default_factory=dict)
+    bones: tuple[MarkerBone, ...] = ()
     description: str = ""
     path: str = ""
 
@@ -136,30 +188,6 @@ class SourcePreset:
         return names
 
 
-def _read_toml(path: Path, what: str) -> dict:
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except OSError as e:
-        raise InputError(f"{path}: expected a readable {what} TOML file ({e.strerror})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{path.name}: expected TOML, got {e}") from None
-
-
-def _check_keys(d: dict, name: str, types: dict, required: tuple[str, ...]) -> None:
-    unknown = sorted(set(d) - set(types))
-    if unknown:
-        raise InputError(f"{name}: expected keys among {sorted(types)}, got unknown {unknown}")
-    missing = [k for k in required if k not in d]
-    if missing:
-        raise InputError(f"{name}: expected keys {list(required)}, missing {missing}")
-    for key, value in d.items():
-        kinds = types[key] if isinstance(types[key], tuple) else (types[key],)
-        if not isinstance(value, kinds) or isinstance(value, bool):
-            want = " or ".join(k.__name__ for k in kinds)
-            raise InputError(f"{name}: expected {key} a {want}, got {value!r}")
-
-
 def _names(value: object, name: str, key: str, n: int | None = None) -> tuple[str, ...]:
     """A list of distinct strings (exactly ``n`` if given)."""
     ok = isinstance(value, list) and value and all(isinstance(v, str) and v for v in value)
@@ -208,9 +236,7 @@ def _pairs(value: object, markers, name: str, key: str) -> tuple[tuple[str, str]
 
 def marker_set_from_dict(d: dict, name: str = "<dict>", path: str = "") -> MarkerSet:
     """A checked MarkerSet from a parsed TOML table; ``name`` labels errors (the file name)."""
-    _check_keys(d, name, _SET_KEYS, _SET_REQUIRED)
-    if d["format"] != MARKER_SET_FORMAT:
-        raise InputError(f"{name}: expected format {MARKER_SET_FORMAT!r}, got {d['format']!r}")
+    d = check_preset(name, d, MARKER_SET_SCHEMA, MARKER_SET_FORMAT)
     markers = _names(d["markers"], name, "markers")
     for key in ("root", "heading"):
         _known([d[key]], markers, name, key)
@@ -229,11 +255,10 @@ def marker_set_from_dict(d: dict, name: str = "<dict>", path: str = "") -> Marke
                 f"{name}: expected virtual.{marker} to use non-virtual markers, got {bad}"
             )
     features = {}
-    if not d["features"]:
-        raise InputError(f"{name}: expected at least one feature set in [features], got none")
     for fname, fmarkers in d["features"].items():
         features[fname] = _names(fmarkers, name, f"features.{fname}")
         _known(features[fname], markers, name, f"features.{fname}")
+    physical = tuple(m for m in markers if m not in virtual)
     return MarkerSet(
         name=d["name"],
         markers=markers,
@@ -244,28 +269,53 @@ def marker_set_from_dict(d: dict, name: str = "<dict>", path: str = "") -> Marke
         mirror=mirror,
         segments=segments,
         virtual=dict(virtual),
+        bones=_bones(d.get("bones", {}), physical, d["root"], name),
         description=d.get("description", ""),
         path=path,
     )
 
 
+def _bones(table: dict, physical: tuple[str, ...], root: str, name: str):
+    """The ``[bones]`` table as MarkerBones, checked: physical markers, parents listed first,
+    and every physical marker reached (the root marker is the root bone's head)."""
+    bones: list[MarkerBone] = []
+    for bone, row in table.items():
+        for key in ("head", "tail"):
+            if row[key] not in physical:
+                raise InputError(
+                    f"{name}: expected bones.{bone}.{key} one of the physical markers "
+                    f"{list(physical)}, got {row[key]!r}"
+                )
+        if row["head"] == row["tail"]:
+            raise InputError(
+                f"{name}: expected bones.{bone} between two markers, got {row['head']!r} twice"
+            )
+        parent = row.get("parent", "")
+        if parent and parent not in [b.name for b in bones]:
+            raise InputError(
+                f'{name}: expected bones.{bone}.parent a bone listed before it (or "" for the '
+                f"root bone), got {parent!r}"
+            )
+        bones.append(MarkerBone(bone, row["head"], row["tail"], parent))
+    if bones:
+        reached = {root} | {b.head for b in bones} | {b.tail for b in bones}
+        missing = [m for m in physical if m not in reached]
+        if missing:
+            raise InputError(
+                f"{name}: expected [bones] to reach every physical marker, missing {missing}"
+            )
+    return tuple(bones)
+
+
 def source_from_dict(d: dict, marker_set: MarkerSet, name: str = "<dict>", path: str = ""):
     """A checked SourcePreset from a parsed TOML table, against its ``marker_set``."""
-    _check_keys(d, name, _SOURCE_KEYS, _SOURCE_REQUIRED)
-    if d["format"] != SOURCE_FORMAT:
-        raise InputError(f"{name}: expected format {SOURCE_FORMAT!r}, got {d['format']!r}")
-    if d["reader"] not in READERS:
-        raise InputError(f"{name}: expected reader one of {list(READERS)}, got {d['reader']!r}")
+    d = check_preset(name, d, SOURCE_SCHEMA, SOURCE_FORMAT)
     if d["marker_set"] != marker_set.name:
         raise InputError(
             f"{name}: expected marker_set {marker_set.name!r}, got {d['marker_set']!r}"
         )
-    if not d["unit_scale"] > 0:
-        raise InputError(f"{name}: expected unit_scale > 0 metres per unit, got {d['unit_scale']}")
-    if d["up_axis"] not in ("y", "z"):
-        raise InputError(f"{name}: expected up_axis 'y' or 'z', got {d['up_axis']!r}")
     fps = float(d.get("fps", 0.0))
-    if fps < 0 or (d["reader"] in ("keypoint_csv", "marker_csv") and not fps > 0):
+    if d["reader"] in ("keypoint_csv", "marker_csv") and not fps > 0:
         raise InputError(f"{name}: expected fps > 0 for reader {d['reader']!r}, got {fps}")
     points = _names(d["points"], name, "points") if "points" in d else ()
     if d["reader"] == "keypoint_csv" and not points:
@@ -303,18 +353,10 @@ def source_from_dict(d: dict, marker_set: MarkerSet, name: str = "<dict>", path:
 def _clips(clips: dict, name: str) -> dict:
     out = {}
     for stem, row in clips.items():
-        ok = (
-            isinstance(row, dict)
-            and set(row) == {"clip_id", "first_frame"}
-            and isinstance(row["clip_id"], str)
-            and isinstance(row["first_frame"], int)
-            and not isinstance(row["first_frame"], bool)
-            and row["first_frame"] >= 0
-        )
-        if not ok:
+        if row["first_frame"] < 0:
             raise InputError(
-                f'{name}: expected clips.{stem} = {{clip_id = "...", first_frame = n >= 0}}, '
-                f"got {row!r}"
+                f"{name}: expected [clips.{stem}] first_frame an integer >= 0, "
+                f"got {row['first_frame']!r}"
             )
         out[stem] = dict(row)
     return out
@@ -334,14 +376,14 @@ def _preset_path(name_or_path: str | Path, folder: Path) -> Path:
 def load_marker_set(name_or_path: str | Path = "dog") -> MarkerSet:
     """A marker set by name (``presets/quadruped/<name>.toml``) or from a TOML file."""
     path = _preset_path(name_or_path, PRESET_DIR)
-    return marker_set_from_dict(_read_toml(path, "marker set"), path.name, str(path))
+    return marker_set_from_dict(read_toml(path, "marker set"), path.name, str(path))
 
 
 def load_source_preset(name_or_path: str | Path) -> tuple[SourcePreset, MarkerSet]:
     """A source preset by name (``presets/quadruped/sources/<name>.toml``) or file, and the
     marker set it maps onto."""
     path = _preset_path(name_or_path, SOURCE_DIR)
-    d = _read_toml(path, "source preset")
+    d = read_toml(path, "source preset")
     set_name = d.get("marker_set")
     if not isinstance(set_name, str):
         raise InputError(f"{path.name}: expected marker_set a marker set name, got {set_name!r}")

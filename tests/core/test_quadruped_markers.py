@@ -78,11 +78,11 @@ def test_mapped_positions_between_and_mean():
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        ({"colour": "brown"}, r"dog.toml: expected keys among .* got unknown \['colour'\]"),
+        ({"colour": "brown"}, r"dog.toml: expected keys among \['name', .*\], got \['colour'\]"),
         ({"format": "x/1"}, r"dog.toml: expected format 'pose_from_video.quadruped_markers/1'"),
         ({"root": "hump"}, r"dog.toml: expected root among the markers, got unknown \['hump'\]"),
         ({"paws": ["head", "tail"]}, r"dog.toml: expected paws a list of 4 distinct names"),
-        ({"markers": "head"}, r"dog.toml: expected markers a list, got 'head'"),
+        ({"markers": "head"}, r"dog.toml: expected markers a list of strings, got 'head'"),
         ({"mirror": [["left_knee"]]}, r"dog.toml: expected mirror a list of 2 distinct names"),
         ({"features": {"F5": ["nose"]}}, r"expected features.F5 among the markers.*'nose'"),
     ],
@@ -96,12 +96,12 @@ def test_a_bad_marker_set_is_refused_naming_the_file(change, message):
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        ({"reader": "c3d"}, r"mann.toml: expected reader one of \['bvh'"),
-        ({"unit_scale": "cm"}, r"mann.toml: expected unit_scale a int or float, got 'cm'"),
-        ({"unit_scale": -1.0}, r"mann.toml: expected unit_scale > 0"),
-        ({"up_axis": "x"}, r"mann.toml: expected up_axis 'y' or 'z', got 'x'"),
+        ({"reader": "c3d"}, r"mann.toml: expected reader bvh, .* or marker_csv, got 'c3d'"),
+        ({"unit_scale": "cm"}, r"mann.toml: expected unit_scale a number > 0, got 'cm'"),
+        ({"unit_scale": -1.0}, r"mann.toml: expected unit_scale a number > 0, got -1.0"),
+        ({"up_axis": "x"}, r"mann.toml: expected up_axis y or z, got 'x'"),
         ({"marker_set": "horse"}, r"mann.toml: expected marker_set 'dog', got 'horse'"),
-        ({"clips": {"a": {"clip_id": 3}}}, r"mann.toml: expected clips.a = \{clip_id"),
+        ({"clips": {"a": {"clip_id": 3}}}, r"expected \[clips.a\] keys .* \['first_frame'\]"),
     ],
 )
 def test_a_bad_source_preset_is_refused_naming_the_file(change, message):
@@ -128,7 +128,55 @@ def test_a_source_must_map_exactly_the_markers_and_with_valid_specs():
 def test_a_file_that_is_not_toml_names_itself(tmp_path: Path):
     path = tmp_path / "broken.toml"
     path.write_text('format = "pose_from_video.quadruped_markers/1"\nmarkers = [\n')
-    with pytest.raises(InputError, match=r"broken.toml: expected TOML"):
+    with pytest.raises(InputError, match=r"broken.toml: not valid TOML"):
         load_marker_set(path)
     with pytest.raises(InputError, match=r"expected a preset of \['deepmimic_dog3d'"):
         load_source_preset("c3d_cat")
+
+
+def test_the_bones_join_every_marker_into_chains_from_the_withers():
+    dog = load_marker_set("dog")
+    names = [b.name for b in dog.bones]
+    assert len(names) == 16 and len(set(names)) == 16
+    by_name = {b.name: b for b in dog.bones}
+    # every marker but the withers is the tail of exactly one bone
+    tails = sorted(b.tail for b in dog.bones)
+    assert tails == sorted(m for m in dog.markers if m != "withers")
+    # parents listed first, and a child starts where its parent ends (or at the withers / sacrum)
+    for k, b in enumerate(dog.bones):
+        if b.parent:
+            assert b.parent in names[:k]
+            assert b.head in (by_name[b.parent].tail, by_name[b.parent].head)
+        else:
+            assert b.head == dog.root
+    chain, b = [], by_name["left_hind_paw"]
+    while b.parent:
+        chain.append(b.tail)
+        b = by_name[b.parent]
+    assert chain == ["left_hind_paw", "left_hock", "left_knee", "sacrum"][: len(chain)]
+    assert by_name["left_thigh"].parent == "spine"
+    horse = load_marker_set("horse")
+    assert {b.tail for b in horse.bones} | {horse.root} == set(horse.physical)
+
+
+@pytest.mark.parametrize(
+    ("bones", "message"),
+    [
+        ({"neck": {"head": "withers", "tail": "nose"}}, r"expected bones.neck.tail one of the"),
+        ({"neck": {"head": "withers"}}, r"expected \[bones.neck\] keys \['head', 'tail'\]"),
+        ({"neck": {"head": "neck", "tail": "neck"}}, r"expected bones.neck between two markers"),
+        (
+            {"head": {"head": "neck", "tail": "head", "parent": "neck"}},
+            r"expected bones.head.parent a bone listed before it .*got 'neck'",
+        ),
+        (
+            {"neck": {"head": "withers", "tail": "neck"}},
+            r"expected \[bones\] to reach every physical marker, missing \[.head",
+        ),
+        ({"neck": "withers"}, r'expected \[bones\] neck a table \{head = "marker"'),
+    ],
+)
+def test_a_bad_bones_table_is_refused_naming_the_field(bones, message):
+    d = _toml(PRESET_DIR / "dog.toml") | {"bones": bones}
+    with pytest.raises(InputError, match=r"dog.toml: " + message):
+        marker_set_from_dict(d, "dog.toml")
