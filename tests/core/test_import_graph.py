@@ -25,7 +25,7 @@ ALLOWED: dict[str, set[str]] = {
     "solve": {"body", "ingest", "formats", "knowledge", "detect"},
     "retarget": {"body"},
     "tracking": {"body", "formats", "knowledge", "solve"},
-    "quadruped": {"body", "ingest", "formats", "knowledge", "solve"},
+    "quadruped": {"body", "ingest", "formats", "knowledge", "solve", "retarget"},
     "evaluation": {
         "body",
         "ingest",

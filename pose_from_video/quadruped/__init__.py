@@ -1,0 +1,1 @@
+"""Quadrupeds in Blender (seed ch. 8): marker armatures of solved clips, and their retargeting."""
