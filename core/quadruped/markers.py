@@ -40,6 +40,10 @@ SOURCE_FORMAT = "pose_from_video.quadruped_source/1"
 PRESET_DIR = PRESETS_DIR / "quadruped"
 SOURCE_DIR = PRESET_DIR / "sources"
 READERS = ("bvh", "deepmimic_dog3d", "keypoint_csv", "marker_csv")
+LEGS = ("left_front", "right_front", "left_hind", "right_hind")
+"""The legs in the order of a marker set's ``paws``."""
+CHAINS = ("neck", "tail", *LEGS)
+"""The marker chains retargeting maps onto a rig's neck, tail and legs."""
 
 _PAIRS = Value("a list of [a, b] pairs", lambda x: isinstance(x, list))
 _SPEC_WORDS = "a joint name, {between = [a, b], t = 0.5} or {mean = [a, ...]}"
@@ -64,6 +68,7 @@ MARKER_SET_SCHEMA = Table(
             values=STRINGS, expected="a non-empty table of set = [markers]", non_empty=True
         ),
         "bones": Table(values=_BONE, expected="a non-empty table of bones", non_empty=True),
+        "chains": Table(keys={c: STRINGS for c in CHAINS}, required=LEGS),
     },
     required=("name", "markers", "root", "heading", "paws", "features"),
 )
@@ -115,6 +120,8 @@ class MarkerSet:
     computed from other markers of the set; features: set name -> markers.
     bones: the marker armature's bones (``pose_from_video/quadruped/armature.py``), parents
     first; every physical marker is the head or tail of one of them.
+    chains: ``CHAINS`` name -> markers from the body outwards, for retargeting: each leg from
+    its root (withers / sacrum) to its paw (``paws`` order), the neck to the head, the tail.
     """
 
     name: str
@@ -127,6 +134,7 @@ class MarkerSet:
     segments: tuple[tuple[str, str], ...] = ()
     virtual: dict = field(default_factory=dict)
     bones: tuple[MarkerBone, ...] = ()
+    chains: dict = field(default_factory=dict)
     description: str = ""
     path: str = ""
 
@@ -270,6 +278,7 @@ def marker_set_from_dict(d: dict, name: str = "<dict>", path: str = "") -> Marke
         segments=segments,
         virtual=dict(virtual),
         bones=_bones(d.get("bones", {}), physical, d["root"], name),
+        chains=_chains(d.get("chains", {}), markers, paws, name),
         description=d.get("description", ""),
         path=path,
     )
@@ -305,6 +314,23 @@ def _bones(table: dict, physical: tuple[str, ...], root: str, name: str):
                 f"{name}: expected [bones] to reach every physical marker, missing {missing}"
             )
     return tuple(bones)
+
+
+def _chains(table: dict, markers, paws, name: str) -> dict:
+    """The ``[chains]`` table: at least two known markers each, legs ending at their paws."""
+    out = {}
+    for chain, names in table.items():
+        names = _names(names, name, f"chains.{chain}")
+        _known(names, markers, name, f"chains.{chain}")
+        if len(names) < 2:
+            raise InputError(f"{name}: expected chains.{chain} of 2 markers or more, got {names}")
+        out[chain] = names
+    for leg, paw in zip(LEGS, paws, strict=True):
+        if leg in out and out[leg][-1] != paw:
+            raise InputError(
+                f"{name}: expected chains.{leg} to end at its paw {paw!r}, got {out[leg][-1]!r}"
+            )
+    return out
 
 
 def source_from_dict(d: dict, marker_set: MarkerSet, name: str = "<dict>", path: str = ""):

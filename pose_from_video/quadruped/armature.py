@@ -155,14 +155,14 @@ def stored_marker_positions(obj: bpy.types.Object) -> tuple[np.ndarray, np.ndarr
     return np.where(np.isinf(p), np.nan, p), np.array(stored["frames"], dtype=np.float64)
 
 
-def marker_positions_from_armature(obj: bpy.types.Object, frames) -> np.ndarray:
+def marker_positions_from_armature(obj: bpy.types.Object, frames, scene=None) -> np.ndarray:
     """World marker positions (F, n_markers, 3) of the armature's evaluated pose on ``frames``
     (scene frames, fractions allowed): bone heads and tails as ``markers_from_bones`` reads
     them. The scene's frame is restored after."""
     marker_set = marker_set_of(obj)
     names = [n for n in obj.data.bones.keys()]
     skeleton = _skeleton_of(obj, marker_set, names)
-    heads, tails = evaluated_heads_tails(obj, np.atleast_1d(frames))
+    heads, tails = evaluated_heads_tails(obj, np.atleast_1d(frames), scene)
     world = np.asarray(obj.matrix_world, dtype=np.float64)
     heads, tails = (x @ world[:3, :3].T + world[:3, 3] for x in (heads, tails))
     order = [names.index(n) for n in skeleton.names]
