@@ -6,17 +6,22 @@ groups and, per leg, three groups from the shoulder (hip) joint to the elbow (st
 wrist (hock) and to the paw. The source is a marker set's positions (``markers.py``) and its
 ``[chains]``: each leg's markers from its root (withers / sacrum) to its paw, neck and tail.
 
-- Scale: the ratio ``leg`` of the rig's summed leg lengths (segment chords) to the source's
-  (median marker distances along the leg chains). The body path's travel from the first frame
-  scales by it ("keep source scale": 1); "in place" drops the travel.
+- Scale: the ratio ``leg`` of the rig's summed leg lengths (segment chords, elbow / stifle to
+  paw) to the source's (median marker distances along the leg chains, the same joints). The
+  body path's travel from the first frame scales by it ("keep source scale": 1); "in place"
+  drops the travel.
 - Body (rest alignment): the centre of the four leg roots follows the source's centre (the
   withers-sacrum midpoint) with heights scaled by ``leg`` above the floors (the rig's lowest
   rest paw, the source paws' 2nd percentile), raised by the difference of the standing heights
   (the rig's rest, the source's 90th percentile), so a standing source gives the rig its rest
-  height whatever the two bodies' proportions. The hips turn with the source's heading and with
-  its pitch relative to its median pitch, so a rig whose rest body is pitched keeps that.
-- Neck, head, tail: each group turns by the source segment's deviation from its median
-  direction (in the source's body frame), applied to the group's rest direction.
+  height whatever the two bodies' proportions (a rig whose rest pose does not stand, such as a
+  BVH skeleton's offsets, has its ground at z = 0 and no raise). The body starts where the
+  rig stands and travels as the source does. It goes down where the legs could not reach
+  their paw goals (a straight-legged rig after a bent-legged source). The hips turn with the
+  source's heading and with its pitch relative to its median pitch, so a rig whose rest body
+  is pitched keeps that.
+- Neck, head, tail: each group (its first bone's head to its last bone's tail) aims along the
+  source segment (withers -> neck, neck -> head, sacrum -> tail), whatever its rest pose.
 - Legs: the paw goal is the source paw relative to the source centre, scaled by ``leg``,
   placed on the rig's centre (heights absolute above the floor), shifted along the body by the
   difference of the leg roots' places (the rig's shoulder joint is not under its withers); the
@@ -72,7 +77,7 @@ class _Plan:
     elbows: np.ndarray  # (F, 4, 3) mapped middle joints (NaN: none in the source)
     middle: np.ndarray  # (F, 4, 3) source middle-segment directions (NaN: none)
     lower: np.ndarray  # (F, 4, 3) source lower-segment directions (NaN: none)
-    parts: dict  # "neck" | "head" | "tail" -> (F, 3, 3) rotations in the rig's rest frame
+    parts: dict  # "neck" | "head" | "tail" -> (F, 3) source directions
 
 
 def retarget_quadruped(
@@ -103,7 +108,7 @@ def retarget_quadruped(
     src = _checked_source(positions, marker_set)
     legs = [_rig_leg(rig, bone_map, leg) for leg in LEGS]
     chains = [np.array(marker_set.index(marker_set.chains[leg])) for leg in LEGS]
-    leg_ratio = _leg_length(legs) / max(_source_leg_length(src, chains), 1e-9)
+    leg_ratio = _leg_ratio(legs, src, chains)
     scale = 1.0 if config.keep_source_scale else leg_ratio
     body = _body(src, chains, legs, leg_ratio, scale, config.in_place)
     contacts = np.stack(
@@ -123,14 +128,16 @@ def retarget_quadruped(
             body["centre"] = body["centre"] + shift
             goals = goals + shift[:, None]
         goals = _locked(goals, contacts, config.blend_frames)
+    lower = _directions(src, chains, "lower")
+    body["centre"] = body["centre"] - _reach_drop(legs, body, goals, lower, config.blend_frames)
     plan = _Plan(
         centre=body["centre"],
         body=body["rotation"],
         goals=goals,
         elbows=_paw_goals(src, chains, body, leg_ratio, 1),
         middle=_directions(src, chains, "middle"),
-        lower=_directions(src, chains, "lower"),
-        parts=_part_rotations(src, marker_set, body),
+        lower=lower,
+        parts=_part_directions(src, marker_set),
     )
     pose = _pose_rig(rig, bone_map, legs, plan)
     rotations, locations = pose_basis(rig, pose)
@@ -190,16 +197,17 @@ def _rig_leg(rig: TargetRig, bone_map: QuadrupedBoneMap, leg: str) -> _Leg:
     return _Leg(tuple(g[0] for g in groups), groups, points)
 
 
-def _leg_length(legs: list[_Leg]) -> float:
-    return float(sum(leg.lengths.sum() for leg in legs))
-
-
-def _source_leg_length(src: np.ndarray, chains) -> float:
-    total = 0.0
+def _leg_ratio(legs: list[_Leg], src: np.ndarray, chains) -> float:
+    """The rig's leg length over the source's: elbow (stifle) to paw on both when every source
+    leg has its middle joints (the source's first segment starts at the withers / sacrum, not
+    at a shoulder or hip joint), else the whole legs."""
+    full = all(len(c) == 4 for c in chains)
+    rig = sum(float(leg.lengths[1:].sum() if full else leg.lengths.sum()) for leg in legs)
+    source = 0.0
     for chain in chains:
         d = np.linalg.norm(np.diff(src[:, chain], axis=1), axis=-1)  # (F, n_segments)
-        total += float(np.median(d, axis=0).sum())
-    return total
+        source += float(np.median(d, axis=0)[1 if full else 0 :].sum())
+    return rig / max(source, 1e-9)
 
 
 def _floor(points: np.ndarray) -> float:
@@ -223,9 +231,12 @@ def _body(src, chains, legs, leg_ratio, scale, in_place) -> dict:
     rest_heading = float(np.arctan2(rest_forward[1], rest_forward[0]))
     rotation = source_frame @ rotation_z(-rest_heading)
     src_floor = _floor(src[:, [c[-1] for c in chains]])
-    rig_floor = float(min(leg.points[3, 2] for leg in legs))
     standing = np.percentile(centre[:, 2] - src_floor, _STANDING_PERCENTILE)
-    lift = (rest_centre[2] - rig_floor) - leg_ratio * standing
+    if _stands(legs):
+        rig_floor = float(min(leg.points[3, 2] for leg in legs))
+        lift = (rest_centre[2] - rig_floor) - leg_ratio * standing
+    else:  # a rest pose that is not standing (a BVH's offsets): the ground at z = 0
+        rig_floor, lift = 0.0, 0.0
     start = centre[0] * np.array([1.0, 1.0, 0.0])
     out = np.empty_like(centre)
     out[:, :2] = rest_centre[:2] + scale * (centre[:, :2] - start[:2])
@@ -243,6 +254,11 @@ def _body(src, chains, legs, leg_ratio, scale, in_place) -> dict:
         "root_offsets": (roots - rest_centre) @ unit,  # (4,) along the body, rig
         "half_body": 0.5 * float(np.median(np.linalg.norm(forward, axis=1))),
     }
+
+
+def _stands(legs: list[_Leg]) -> bool:
+    """Whether the rig's rest pose stands: every paw well below its leg's root."""
+    return all(leg.points[0, 2] - leg.points[3, 2] > 0.6 * leg.lengths.sum() for leg in legs)
 
 
 def _pitch(angle: np.ndarray) -> np.ndarray:
@@ -291,14 +307,9 @@ def _directions(src, chains, segment: str) -> np.ndarray:
     return out
 
 
-def _part_rotations(src, marker_set: MarkerSet, body) -> dict:
-    """Neck, head, tail: rotations (F, 3, 3) acting on the rig's rest directions.
-
-    A source segment's direction in the source's body frame S (heading and relative pitch)
-    deviates from its median by Q(t); the rig's segment takes its rest direction, turned into
-    the body's local frame, deviated by Q and carried by S: ``S Q S^T R_body``.
-    """
-    frame = body["source_frame"]
+def _part_directions(src, marker_set: MarkerSet) -> dict:
+    """Neck, head, tail: the source segments' unit directions (F, 3), world space (the rig's
+    groups aim along them whatever their rest pose, as the human retarget's bones do)."""
     segments = {}
     neck = marker_set.chains.get("neck")
     if neck is not None:
@@ -311,13 +322,34 @@ def _part_rotations(src, marker_set: MarkerSet, body) -> dict:
     out = {}
     for part, (a, b) in segments.items():
         d = src[:, marker_set.markers.index(b)] - src[:, marker_set.markers.index(a)]
-        local = np.einsum("fji,fj->fi", frame, d)  # S^T d
-        local /= np.maximum(np.linalg.norm(local, axis=-1, keepdims=True), 1e-12)
-        ref = np.median(local, axis=0)
-        ref /= max(np.linalg.norm(ref), 1e-12)
-        deviation = rotation_between(np.broadcast_to(ref, local.shape), local)
-        out[part] = frame @ deviation @ np.swapaxes(frame, -1, -2) @ body["rotation"]
+        out[part] = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
     return out
+
+
+def _reach_drop(legs, body, goals, lower, blend_frames: int) -> np.ndarray:
+    """(F, 3) how far to lower the body so that every leg reaches its paw goal.
+
+    A rig whose legs are straighter than the source's (a horse after a dog) cannot reach a
+    paw goal a stride ahead from its standing height: the body goes down by the least amount
+    that brings each wrist goal (the paw goal minus the lower segment) within the upper and
+    middle groups' reach, the most over the legs, held and smoothed over a few frames.
+    """
+    rest_centre = np.mean([leg.points[0] for leg in legs], axis=0)
+    need = np.zeros(len(goals))
+    for k, leg in enumerate(legs):
+        root = body["centre"] + (body["rotation"] @ (leg.points[0] - rest_centre)[:, None])[..., 0]
+        up, middle, low = leg.lengths
+        direction = np.where(np.isnan(lower[:, k]), [0.0, 0.0, -1.0], lower[:, k])
+        w = goals[:, k] - low * direction - root
+        reach = 0.995 * (up + middle)
+        room = np.sqrt(np.maximum(reach**2 - np.sum(w[:, :2] ** 2, axis=1), 0.0))
+        need = np.maximum(need, np.clip(-w[:, 2] - room, 0.0, 0.5 * reach))
+    width = 2 * blend_frames + 1
+    padded = np.pad(need, blend_frames, mode="edge")
+    held = np.lib.stride_tricks.sliding_window_view(padded, width).max(axis=1)
+    padded = np.pad(held, blend_frames, mode="edge")
+    smooth = np.lib.stride_tricks.sliding_window_view(padded, width).mean(axis=1)
+    return smooth[:, None] * np.array([0.0, 0.0, 1.0])
 
 
 def _root_shift(goals: np.ndarray, contacts: np.ndarray) -> np.ndarray:
@@ -361,25 +393,31 @@ def _with_ancestors(rig: TargetRig, mapped: np.ndarray) -> np.ndarray:
 
 
 def _pose_rig(rig: TargetRig, bone_map: QuadrupedBoneMap, legs: list[_Leg], plan: _Plan):
-    """Armature-space pose matrices (F, B, 4, 4), parents first: the hips on the body, the
-    groups' first bones turned (legs by ``_leg_rotations``), every other bone carried."""
+    """Armature-space pose matrices (F, B, 4, 4): the hips on the body, each group's first
+    bone turned (the legs by ``_leg_rotations``) and its other bones rigidly with it (whatever
+    the rig's own hierarchy: a generated rig's FK toes hang from helper bones), every other
+    bone carried by its parent."""
     n_frames = len(plan.centre)
     rest_rot, rest_head = rig.rest[:, :3, :3], rig.heads
     hips = rig.index(bone_map.hips)
     root = rig.index(bone_map.root) if bone_map.root else -1
     rest_centre = np.mean([leg.points[0] for leg in legs], axis=0)
     hips_head = plan.centre + (plan.body @ (rest_head[hips] - rest_centre)[:, None])[..., 0]
-    parts = {}
+    parts, first_of = {}, {}
     for part in ("neck", "head", "tail"):
         bones = [rig.index(b) for b in bone_map.body.get(part, ())]
         if bones and part in plan.parts:
-            chord = rig.tails[bones[-1]] - rest_head[bones[0]]
-            parts[bones[0]] = (plan.parts[part], chord)
+            parts[bones[0]] = (plan.parts[part], rig.tails[bones[-1]] - rest_head[bones[0]])
+            first_of.update(dict.fromkeys(bones[1:], bones[0]))
+    for leg in legs:
+        for group in leg.bones:
+            first_of.update(dict.fromkeys(group[1:], group[0]))
+        first_of[leg.firsts[1]] = first_of[leg.firsts[2]] = leg.firsts[0]
     uppers = {leg.firsts[0]: k for k, leg in enumerate(legs)}
-    turned: dict[int, np.ndarray] = {}
+    turned: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     pose = np.zeros((n_frames, len(rig.names), 4, 4))
     pose[..., 3, 3] = 1.0
-    for b in rig.order:
+    for b in _order(rig.parents, first_of):
         p = rig.parents[b]
         if p < 0:
             carry = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
@@ -395,21 +433,42 @@ def _pose_rig(rig: TargetRig, bone_map: QuadrupedBoneMap, legs: list[_Leg], plan
         elif b == root:
             head = head + (plan.centre - rest_centre) * np.array([1.0, 1.0, 0.0])
         elif b in parts:
-            rotation, chord = parts[b]
-            delta = rotation_between(carry @ chord, rotation @ chord) @ carry
+            direction, chord = parts[b]
+            delta = rotation_between(carry @ chord, direction) @ carry
         elif b in uppers:
             k = uppers[b]
-            delta, middle, lower = _leg_rotations(legs[k], k, head, carry, plan)
-            turned[legs[k].firsts[1]], turned[legs[k].firsts[2]] = middle, lower
+            delta, middle, lower, elbow, wrist = _leg_rotations(legs[k], k, head, carry, plan)
+            turned[legs[k].firsts[1]] = (middle, elbow)
+            turned[legs[k].firsts[2]] = (lower, wrist)
         elif b in turned:
-            delta = turned[b]
+            delta, head = turned[b]
+        elif b in first_of:
+            f = first_of[b]
+            delta = pose[:, f, :3, :3] @ rest_rot[f].T
+            head = pose[:, f, :3, 3] + delta @ (rest_head[b] - rest_head[f])
         pose[:, b, :3, :3] = delta @ rest_rot[b]
         pose[:, b, :3, 3] = head
     return pose
 
 
+def _order(parents: np.ndarray, first_of: dict[int, int]) -> list[int]:
+    """Bones after their parents and after the group bone they follow (``first_of``)."""
+    deps = [{int(p)} - {-1} for p in parents]
+    for b, f in first_of.items():
+        deps[b].add(f)
+    order, done = [], set()
+    while len(order) < len(parents):
+        ready = [b for b in range(len(parents)) if b not in done and deps[b] <= done]
+        if not ready:
+            raise InputError("expected leg and body groups that do not hang from each other")
+        order += ready
+        done.update(ready)
+    return order
+
+
 def _leg_rotations(leg: _Leg, k: int, root: np.ndarray, carry: np.ndarray, plan: _Plan):
-    """Rest -> pose rotations (F, 3, 3) of a leg's upper, middle and lower groups.
+    """Rest -> pose rotations (F, 3, 3) of a leg's upper, middle and lower groups, and the
+    elbow (stifle) and wrist (hock) positions (F, 3) where the middle and lower groups start.
 
     The upper group aims at the mapped elbow (stifle) and the middle group along the source's
     middle segment, which gives the bend; the lower group's direction is the source's lower
@@ -436,6 +495,7 @@ def _leg_rotations(leg: _Leg, k: int, root: np.ndarray, carry: np.ndarray, plan:
     )
     upper = r_upper @ upper
     middle = r_middle @ r_upper @ middle
-    wrist = root + upper @ a0 + middle @ m0
+    elbow = root + upper @ a0
+    wrist = elbow + middle @ m0
     lower = rotation_between(middle @ w0, goal - wrist) @ middle
-    return upper, middle, lower
+    return upper, middle, lower, elbow, wrist

@@ -85,7 +85,9 @@ def retarget_quadruped_onto(
     source = quadruped_source(source_obj, scene)
     bone_map = quadruped_bone_map_for(target, preset)
     rig = bridge.target_rig_from_armature(target, world=True)
-    result = retarget_quadruped(source.positions, source.fps, source.marker_set, rig, bone_map, config)
+    result = retarget_quadruped(
+        source.positions, source.fps, source.marker_set, rig, bone_map, config
+    )
     info = {
         "source": source.name,
         "marker_set": source.marker_set.name,
