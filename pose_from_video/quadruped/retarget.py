@@ -39,9 +39,16 @@ class QuadrupedSource:
     name: str
 
 
-def quadruped_source(obj: bpy.types.Object | None, scene=None) -> QuadrupedSource:
-    """The evaluated markers of a quadruped result armature on the frames it was keyed for
-    (unsolved frames in between are read as Blender interpolates them)."""
+def quadruped_source(
+    obj: bpy.types.Object | None, scene=None, evaluated: bool = True
+) -> QuadrupedSource:
+    """The markers of a quadruped result armature on the frames it was keyed for, from its
+    first to its last solved frame.
+
+    ``evaluated``: read from the armature's evaluated pose (edits to its action count, unsolved
+    frames are read as Blender interpolates them); else the markers as solved, unsolved frames
+    interpolated linearly (for an armature linked from another file, not in the scene).
+    """
     if not armature.is_quadruped_armature(obj):
         raise InputError(
             "expected a quadruped result armature made by Pose from Video as the source, got "
@@ -51,9 +58,19 @@ def quadruped_source(obj: bpy.types.Object | None, scene=None) -> QuadrupedSourc
     marker_set = armature.marker_set_of(obj)
     stored, frames = armature.stored_marker_positions(obj)
     solved = np.isfinite(stored).all(axis=(1, 2))
+    if not solved.any():
+        raise InputError(f"expected {obj.name!r} with a solved frame, got none")
     first, last = np.flatnonzero(solved)[[0, -1]]
-    frames = frames[first : last + 1]
-    positions = armature.marker_positions_from_armature(obj, frames, scene)
+    frames, stored, solved = (x[first : last + 1] for x in (frames, stored, solved))
+    if evaluated:
+        positions = armature.marker_positions_from_armature(obj, frames, scene)
+    else:
+        positions = stored.copy()
+        for m in range(positions.shape[1]):
+            for axis in range(3):
+                positions[~solved, m, axis] = np.interp(
+                    frames[~solved], frames[solved], stored[solved, m, axis]
+                )
     step = float(np.median(np.diff(frames))) if len(frames) > 1 else 1.0
     fps = float(obj[armature.MARKERS_KEY]["meta"].get("fps", fps_from_scene(scene) / step))
     return QuadrupedSource(positions, marker_set, fps, frames, obj.name)
@@ -69,20 +86,19 @@ def quadruped_bone_map_for(obj: bpy.types.Object, preset: str = "auto") -> Quadr
 
 
 def retarget_quadruped_onto(
-    source_obj: bpy.types.Object,
+    source: QuadrupedSource,
     target: bpy.types.Object,
     config: RetargetConfig | None = None,
     preset: str = "auto",
-    scene=None,
 ) -> tuple[bpy.types.Action, RetargetResult, QuadrupedBoneMap]:
-    """Bake the quadruped result ``source_obj``'s motion onto ``target`` as a new action.
+    """Bake a quadruped ``source``'s motion onto ``target`` as a new action (its own action is
+    kept, referenced by the new one).
 
     Everything is read and checked before anything is written: bad input raises InputError
     and leaves the scene as it was.
     """
-    if target == source_obj:
+    if target.name == source.name:
         raise InputError(f"expected a target other than the source, got {target.name!r} twice")
-    source = quadruped_source(source_obj, scene)
     bone_map = quadruped_bone_map_for(target, preset)
     rig = bridge.target_rig_from_armature(target, world=True)
     result = retarget_quadruped(
@@ -100,6 +116,11 @@ def retarget_quadruped_onto(
         target, result, source.frames, f"{target.name}_{source.name}", info, bone_map.properties
     )
     return action, result, bone_map
+
+
+def quadruped_preset_names() -> list[str]:
+    """The quadruped rig presets' names (presets/quadruped/rigs)."""
+    return sorted(load_quadruped_rig_presets())
 
 
 def summary(result: RetargetResult, source: str, target: str, action: str) -> str:

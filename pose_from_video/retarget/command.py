@@ -5,7 +5,8 @@
 
 Opens the rig's .blend, reads the result's canonical motion (a result armature in a .blend
 written by ``reconstruct`` or the add-on — ``RESULT.blend:Object`` picks one of several — or a
-``.npz`` written by ``SolveResult.save_npz``), maps the armature's bones (``--preset``, default
+``.npz`` written by ``SolveResult.save_npz``; a quadruped result armature's markers go onto an
+animal rig through ``presets/quadruped/rigs``), maps the armature's bones (``--preset``, default
 auto-detect with a name-pattern fallback), bakes the motion onto it as a new action (the rig's
 own action is kept) and saves OUT.blend, optionally an FBX of the armature too. The rig's file
 is not changed. Progress and reports go to stderr, a JSON summary (preset, unmapped joints, foot
@@ -25,6 +26,8 @@ from ...core.errors import InputError
 from ...core.retarget.transfer import RetargetConfig, retarget
 from .. import armature
 from ..batch import existing_path, output_path, run_operator, say
+from ..quadruped import armature as quadruped_armature
+from ..quadruped import retarget as quadruped_retarget
 from ..video.export import FBX_ARMATURE_OPTIONS
 from . import bake, bridge
 
@@ -43,7 +46,10 @@ def add_parser(subparsers) -> None:
         "--target", required=True, help="RIG.blend:Armature (the armature object's name)"
     )
     p.add_argument(
-        "--preset", default="auto", help="rig preset name (presets/rigs, user presets) or auto"
+        "--preset",
+        default="auto",
+        help="rig preset name (presets/rigs, user presets; presets/quadruped/rigs for a "
+        "quadruped result) or auto",
     )
     p.add_argument("--out", required=True, help="the .blend to write")
     p.add_argument("--fbx", default=None, help="also write the retargeted armature as FBX")
@@ -128,6 +134,8 @@ def _retarget(request: Request) -> dict:
         source = bridge.source_from_npz(request.result_path, scene.frame_start, fps)
     else:
         source = _source_from_blend(request.result_path, request.result_name)
+    if isinstance(source, quadruped_retarget.QuadrupedSource):
+        return _retarget_quadruped(request, source, target)
     rig = bridge.target_rig_from_armature(target, world=True)
     bone_map = bridge.bone_map_for(target, request.preset)
     say(
@@ -160,9 +168,34 @@ def _retarget(request: Request) -> dict:
     }
 
 
-def _source_from_blend(path: Path, name: str) -> bridge.SourceMotion:
-    """The motion of a result armature of another .blend, linked for the read and unlinked
-    after (nothing of it stays in the rig's file)."""
+def _retarget_quadruped(request: Request, source, target: bpy.types.Object) -> dict:
+    """A quadruped result onto an animal rig (a quadruped rig preset, detected or by names)."""
+    scene = bpy.context.scene
+    action, result, bone_map = quadruped_retarget.retarget_quadruped_onto(
+        source, target, request.config, request.preset
+    )
+    say(quadruped_retarget.summary(result, source.name, target.name, action.name))
+    stored = action[bake.RETARGET_PROP].get("constraint_error")
+    scene.frame_start = int(source.frames[0])
+    scene.frame_end = int(round(source.frames[-1]))
+    return {
+        "armature": target.name,
+        "action": action.name,
+        "preset": bone_map.preset,
+        "marker_set": source.marker_set.name,
+        "n_frames": int(result.rotations.shape[0]),
+        "mapped_bones": len(bone_map.bones),
+        "unmapped_joints": list(result.unmapped_joints),
+        "root_scale": round(result.scale, 4),
+        "foot_skate_cm": {k: [round(v, 3) for v in pair] for k, pair in result.skate_cm.items()},
+        "constraint_error": stored.to_dict() if stored is not None else None,
+    }
+
+
+def _source_from_blend(path: Path, name: str):
+    """The motion of a result armature (human: a SourceMotion, quadruped: a QuadrupedSource,
+    its markers as solved) of another .blend, linked for the read and unlinked after (nothing
+    of it stays in the rig's file)."""
     before = set(bpy.data.libraries)
     with bpy.data.libraries.load(str(path), link=True) as (data_from, data_to):
         available = list(data_from.objects)
@@ -170,7 +203,11 @@ def _source_from_blend(path: Path, name: str) -> bridge.SourceMotion:
             raise InputError(f"expected an object {name!r} in {path.name}, got {available}")
         data_to.objects = [name] if name else available
     try:
-        found = [o for o in data_to.objects if o is not None and armature.is_result_armature(o)]
+        found = [
+            o
+            for o in data_to.objects
+            if armature.is_result_armature(o) or quadruped_armature.is_quadruped_armature(o)
+        ]
         if not found:
             raise InputError(
                 f"expected a result armature made by Pose from Video in {path.name}, got "
@@ -181,7 +218,10 @@ def _source_from_blend(path: Path, name: str) -> bridge.SourceMotion:
                 f"expected one result armature in {path.name}, got {[o.name for o in found]}: "
                 f"pick one with {path.name}:NAME"
             )
-        source = bridge.source_from_result_armature(found[0])
+        if quadruped_armature.is_quadruped_armature(found[0]):
+            source = quadruped_retarget.quadruped_source(found[0], evaluated=False)
+        else:
+            source = bridge.source_from_result_armature(found[0])
     finally:
         for library in set(bpy.data.libraries) - before:
             bpy.data.libraries.remove(library)

@@ -15,7 +15,13 @@ from ...core.errors import InputError
 from ...core.retarget.rig_map import BoneMap
 from ...core.retarget.transfer import RetargetConfig, RetargetResult, TargetRig, retarget
 from .. import armature
+from ..quadruped import armature as quadruped_armature
+from ..quadruped import retarget as quadruped_retarget
 from . import bake, bridge, properties
+
+
+def _is_source(obj: bpy.types.Object | None) -> bool:
+    return armature.is_result_armature(obj) or quadruped_armature.is_quadruped_armature(obj)
 
 
 def _settings(context: bpy.types.Context):
@@ -28,20 +34,21 @@ def target_of(context: bpy.types.Context) -> bpy.types.Object | None:
     if settings.target is not None:
         return settings.target
     obj = context.active_object
-    if obj is not None and obj.type == "ARMATURE" and not armature.is_result_armature(obj):
+    if obj is not None and obj.type == "ARMATURE" and not _is_source(obj):
         return obj
     return None
 
 
 def source_of(context: bpy.types.Context) -> bpy.types.Object | None:
-    """The chosen source, else the active result armature, else the scene's last result."""
+    """The chosen source, else the active result armature (human or quadruped), else the
+    scene's last result."""
     if _settings(context).source is not None:
         return _settings(context).source
     for obj in (
         context.active_object,
         bpy.data.objects.get(context.scene.pose_from_video.result_name),
     ):
-        if armature.is_result_armature(obj):
+        if _is_source(obj):
             return obj
     return None
 
@@ -101,6 +108,8 @@ class POSE_FROM_VIDEO_OT_retarget_detect(bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         obj = target_of(context)
+        if quadruped_armature.is_quadruped_armature(source_of(context)):
+            return self._detect_quadruped(context, obj)
         try:
             bridge.check_target(obj)
             bone_map = ensure_mapping(context, obj, preset=_settings(context).preset)
@@ -113,6 +122,24 @@ class POSE_FROM_VIDEO_OT_retarget_detect(bpy.types.Operator):
             {"WARNING"} if missing else {"INFO"},
             f"Bone map of '{obj.name}' from {bone_map.preset}: {len(bone_map.bones)} bones"
             + (f"; unmapped joints: {', '.join(missing)}" if missing else ""),
+        )
+        return {"FINISHED"}
+
+    def _detect_quadruped(self, context: bpy.types.Context, obj: bpy.types.Object) -> set[str]:
+        try:
+            bone_map = quadruped_retarget.quadruped_bone_map_for(
+                obj, _settings(context).quadruped_preset
+            )
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        _settings(context).target = obj
+        missing = bone_map.unmapped_parts()
+        self.report(
+            {"WARNING"} if missing else {"INFO"},
+            f"Quadruped bone map of '{obj.name}' from {bone_map.preset}: "
+            f"{len(bone_map.bones)} bones, hips '{bone_map.hips}'"
+            + (f"; unmapped: {', '.join(missing)}" if missing else ""),
         )
         return {"FINISHED"}
 
@@ -138,6 +165,8 @@ class POSE_FROM_VIDEO_OT_retarget(bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         settings = _settings(context)
         source_obj, target = source_of(context), target_of(context)
+        if quadruped_armature.is_quadruped_armature(source_obj):
+            return self._quadruped(context, source_obj, target)
         try:
             request = RetargetRequest(
                 source=bridge.source_from_result_armature(source_obj),
@@ -166,6 +195,36 @@ class POSE_FROM_VIDEO_OT_retarget(bpy.types.Operator):
                 "Unmapped canonical joints (no bone follows them): "
                 + ", ".join(result.unmapped_joints),
             )
+        return {"FINISHED"}
+
+    def _quadruped(self, context, source_obj, target) -> set[str]:
+        """A quadruped result onto an animal rig (its quadruped preset, detected or by names)."""
+        settings = _settings(context)
+        try:
+            bridge.check_target(target)
+            action, result, bone_map = quadruped_retarget.retarget_quadruped_onto(
+                quadruped_retarget.quadruped_source(source_obj, context.scene),
+                target,
+                properties.retarget_config_from_settings(settings),
+                settings.quadruped_preset,
+            )
+        except InputError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        settings.source, settings.target = source_obj, target
+        settings.last_report = quadruped_retarget.summary(
+            result, source_obj.name, target.name, action.name
+        )
+        self.report({"INFO"}, settings.last_report)
+        off = action[bake.RETARGET_PROP].get("constraint_error")
+        if off is not None and off["rotation_deg"] > 1.0:
+            self.report(
+                {"WARNING"},
+                f"Constraints keep the mapped bones up to {off['rotation_deg']:.1f} degrees off "
+                "the motion: map the rig's controls (e.g. preset 'rigify_wolf_generated')",
+            )
+        if result.unmapped_joints:
+            self.report({"WARNING"}, "No bones follow the " + ", ".join(result.unmapped_joints))
         return {"FINISHED"}
 
 

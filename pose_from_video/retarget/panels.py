@@ -2,6 +2,7 @@
 
 import bpy
 
+from ..quadruped.armature import is_quadruped_armature
 from .operators import source_of, target_of
 
 
@@ -47,9 +48,11 @@ class POSE_FROM_VIDEO_PT_retarget(bpy.types.Panel):
             col.label(text=f"Target: {target.name} (active)", icon="INFO")
 
         row = layout.row(align=True)
-        row.prop(settings, "preset", text="")
+        quadruped = is_quadruped_armature(source)
+        row.prop(settings, "quadruped_preset" if quadruped else "preset", text="")
         row.operator("pose_from_video.retarget_detect", text="Detect", icon="VIEWZOOM")
-        if target is not None and settings.mapping and settings.mapping_target == target.name:
+        rows = settings.mapping and target is not None and settings.mapping_target == target.name
+        if rows and not quadruped:
             edited = " (edited)" if settings.mapping_edited else ""
             layout.label(text=f"Bone map: {settings.mapping_preset}{edited}")
             layout.template_list(

@@ -21,6 +21,8 @@ from ...core.errors import InputError
 from ...core.retarget.rig_map import BoneMap, load_rig_presets, strip_prefix
 from ...core.retarget.transfer import RetargetConfig
 from .. import armature
+from ..quadruped import armature as quadruped_armature
+from ..quadruped import retarget as quadruped_retarget
 from . import bridge
 
 NO_JOINT = "NONE"
@@ -43,8 +45,18 @@ def _preset_items(self, context):
     return _preset_items_cache
 
 
+_quadruped_items_cache: list = []
+
+
+def _quadruped_preset_items(self, context):
+    items = [("auto", "Auto-Detect", "The preset whose bones the rig has, else name patterns")]
+    items += [(n, n, n) for n in quadruped_retarget.quadruped_preset_names()]
+    _quadruped_items_cache[:] = items
+    return _quadruped_items_cache
+
+
 def _is_result(self, obj: bpy.types.Object) -> bool:
-    return armature.is_result_armature(obj)
+    return armature.is_result_armature(obj) or quadruped_armature.is_quadruped_armature(obj)
 
 
 def _is_armature(self, obj: bpy.types.Object) -> bool:
@@ -73,7 +85,7 @@ class PoseFromVideoRetargetSettings(bpy.types.PropertyGroup):
 
     source: PointerProperty(
         name="Source",
-        description="Result armature whose motion is transferred",
+        description="Result armature whose motion is transferred (human or quadruped)",
         type=bpy.types.Object,
         poll=_is_result,
     )
@@ -87,6 +99,11 @@ class PoseFromVideoRetargetSettings(bpy.types.PropertyGroup):
         name="Rig Preset",
         description="Bone map preset (presets/rigs and the user's presets)",
         items=_preset_items,
+    )
+    quadruped_preset: EnumProperty(
+        name="Quadruped Rig Preset",
+        description="Bone map of an animal rig, for a quadruped source (presets/quadruped/rigs)",
+        items=_quadruped_preset_items,
     )
     mapping: CollectionProperty(type=PoseFromVideoRigMapRow)
     mapping_index: IntProperty(name="Active Row", default=0)
