@@ -250,10 +250,16 @@ def _body(src, chains, legs, leg_ratio, scale, in_place) -> dict:
         "source_centre": centre,
         "source_frame": source_frame,
         "lift": lift,
-        "forward": (rotation @ unit[:, None])[..., 0],  # (F, 3)
+        "forward": _horizontal(rotation @ unit),  # (F, 3) the body's way along the ground
         "root_offsets": (roots - rest_centre) @ unit,  # (4,) along the body, rig
         "half_body": 0.5 * float(np.median(np.linalg.norm(forward, axis=1))),
     }
+
+
+def _horizontal(vectors: np.ndarray) -> np.ndarray:
+    """Unit vectors (F, 3) of the horizontal parts of ``vectors`` (F, 3)."""
+    flat = vectors * np.array([1.0, 1.0, 0.0])
+    return flat / np.maximum(np.linalg.norm(flat, axis=-1, keepdims=True), 1e-12)
 
 
 def _stands(legs: list[_Leg]) -> bool:
