@@ -315,3 +315,53 @@ def test_the_retarget_operator_takes_a_quadruped_source(walk):
     with pytest.raises(RuntimeError, match=r"expected the four legs of a quadruped"):
         _operator(source_obj, stick)
     assert stick.animation_data is None
+
+
+def test_the_batch_retarget_command_takes_a_quadruped_result(walk, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import bpy
+
+    from tests.blender.helpers_result import fcurve_values
+
+    source_obj = _source(walk, 60)
+    source_obj.animation_data.action.name = "DogMarkers"
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "dog.blend"))
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    build_rig("cat").name = "Cat"
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "cat.blend"))
+    run = subprocess.run(
+        [sys.executable, str(REPO / "pose_from_video" / "cli.py"), "retarget",
+         "--result", str(tmp_path / "dog.blend"), "--target", f"{tmp_path / 'cat.blend'}:Cat",
+         "--out", str(tmp_path / "out.blend")],
+        capture_output=True, text=True, timeout=300, cwd=REPO,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    assert report["preset"] == "rigify_cat" and report["marker_set"] == "dog"
+    assert report["n_frames"] == 60 and report["action"] == "Cat_Dog"
+    for leg in LEGS:
+        before, after = report["foot_skate_cm"][leg]
+        assert after < 0.1 < before, (leg, before, after)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "out.blend"))
+    cat = bpy.data.objects["Cat"]
+    assert cat.animation_data.action.name == "Cat_Dog"
+    assert len(fcurve_values(cat.animation_data.action)) > 50
+    assert "Dog" not in bpy.data.objects and not bpy.data.libraries  # the source not kept
+
+
+def test_undo_restores_the_skeletons_own_action(walk):
+    import bpy
+
+    source_obj = _source(walk, 30)
+    target = build_rig("mann_dog")
+    own = target.animation_data.action.name
+    bpy.ops.ed.undo_push(message="the user's scene")
+    assert _operator(source_obj, target, quadruped_preset="mann_dog") == {"FINISHED"}
+    assert target.animation_data.action.name == f"{target.name}_Dog"
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    target = bpy.data.objects[own]
+    assert target.animation_data.action.name == own  # undo rebuilt the data
+    assert f"{own}_Dog" not in bpy.data.actions
