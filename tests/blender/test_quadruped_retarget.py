@@ -93,9 +93,7 @@ def _retarget(source_obj, target, **config):
     from pose_from_video.quadruped import retarget as qr
 
     source = qr.quadruped_source(source_obj)
-    action, result, bone_map = qr.retarget_quadruped_onto(
-        source, target, RetargetConfig(**config)
-    )
+    action, result, bone_map = qr.retarget_quadruped_onto(source, target, RetargetConfig(**config))
     return source, action, result, bone_map
 
 
@@ -131,7 +129,9 @@ def _source_legs(source):
     p = source.positions
     centre = 0.25 * sum(p[:, c[0]] for c in chains)
     paws = np.stack([p[:, c[-1]] for c in chains], axis=1)
-    length = sum(np.median(np.linalg.norm(np.diff(p[:, c[1:]], axis=1), axis=-1), 0).sum() for c in chains)
+    length = sum(
+        np.median(np.linalg.norm(np.diff(p[:, c[1:]], axis=1), axis=-1), 0).sum() for c in chains
+    )
     return centre, paws, length
 
 

@@ -180,3 +180,16 @@ def test_a_bad_bones_table_is_refused_naming_the_field(bones, message):
     d = _toml(PRESET_DIR / "dog.toml") | {"bones": bones}
     with pytest.raises(InputError, match=r"dog.toml: " + message):
         marker_set_from_dict(d, "dog.toml")
+
+
+def test_the_chains_run_from_the_legs_roots_to_their_paws():
+    dog, horse = load_marker_set("dog"), load_marker_set("horse")
+    assert dog.chains["left_hind"] == ("sacrum", "left_knee", "left_hock", "left_hind_paw")
+    assert horse.chains["neck"] == ("Withers", "Forehead") and "tail" not in horse.chains
+    d = _toml(PRESET_DIR / "dog.toml")
+    chains = dict(d["chains"]) | {"left_front": ["withers", "left_elbow"]}
+    with pytest.raises(InputError, match=r"dog.toml: expected chains.left_front to end at its paw"):
+        marker_set_from_dict(d | {"chains": chains}, "dog.toml")
+    del chains["left_front"]
+    with pytest.raises(InputError, match=r"dog.toml: expected \[chains\] keys .*missing \['left_f"):
+        marker_set_from_dict(d | {"chains": chains}, "dog.toml")
