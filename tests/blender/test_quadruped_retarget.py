@@ -31,9 +31,11 @@ def _raise(ex: Exception) -> None:
 
 @pytest.fixture(scope="module", autouse=True)
 def addons():
-    import bpy  # noqa: F401 (addon_utils comes with it)
+    import importlib
 
-    import addon_utils
+    import bpy  # noqa: F401 (addon_utils is importable once bpy is)
+
+    addon_utils = importlib.import_module("addon_utils")
 
     for name in ("rigify", ADDON):
         addon_utils.enable(name, default_set=True, handle_error=_raise)

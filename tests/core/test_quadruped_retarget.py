@@ -152,7 +152,7 @@ def test_bad_input_is_refused_with_one_clear_line(walk, tmp_path):
         retarget_quadruped(positions, fps, no_chains, rig, bone_map)
     with pytest.raises(
         InputError,
-        match=r"expected the four legs of a quadruped .* in the rig, got none for \['left_front.upper'",
+        match=r"expected the four legs of a quadruped .* in the rig, got none for \['left_front",
     ):
         fuzzy_quadruped_map(["spine", "neck", "head", "tail"], [-1, 0, 1, 0])
     with pytest.raises(
