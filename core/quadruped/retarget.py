@@ -333,12 +333,14 @@ def _part_directions(src, marker_set: MarkerSet) -> dict:
 
 
 def _reach_drop(legs, body, goals, lower, blend_frames: int) -> np.ndarray:
-    """(F, 3) how far to lower the body so that every leg reaches its paw goal.
+    """(F, 3) how far to lower the body so that the legs reach their paw goals.
 
-    A rig whose legs are straighter than the source's (a horse after a dog) cannot reach a
-    paw goal a stride ahead from its standing height: the body goes down by the least amount
-    that brings each wrist goal (the paw goal minus the lower segment) within the upper and
-    middle groups' reach, the most over the legs, held and smoothed over a few frames.
+    A rig whose legs are straighter than the source's (a horse after a dog) may not reach a
+    paw goal a stride ahead from its standing height. The body goes down so that each wrist
+    goal (the paw goal less the lower group along the source's lower segment) is within the
+    upper and middle groups' reach, by at most a tenth of the leg; further, only as far as the
+    paw goal needs (``_reachable_wrist`` then turns the lower group); the most over the legs,
+    held and smoothed over a few frames.
     """
     rest_centre = np.mean([leg.points[0] for leg in legs], axis=0)
     need = np.zeros(len(goals))
@@ -346,16 +348,22 @@ def _reach_drop(legs, body, goals, lower, blend_frames: int) -> np.ndarray:
         root = body["centre"] + (body["rotation"] @ (leg.points[0] - rest_centre)[:, None])[..., 0]
         up, middle, low = leg.lengths
         direction = np.where(np.isnan(lower[:, k]), [0.0, 0.0, -1.0], lower[:, k])
-        w = goals[:, k] - low * direction - root
-        reach = 0.995 * (up + middle)
-        room = np.sqrt(np.maximum(reach**2 - np.sum(w[:, :2] ** 2, axis=1), 0.0))
-        need = np.maximum(need, np.clip(-w[:, 2] - room, 0.0, 0.5 * reach))
+        wrist = _drop_to_reach(goals[:, k] - low * direction - root, 0.995 * (up + middle))
+        paw = _drop_to_reach(goals[:, k] - root, 0.995 * (up + middle + low))
+        need = np.maximum(need, np.maximum(np.minimum(wrist, 0.1 * (up + middle + low)), paw))
     width = 2 * blend_frames + 1
     padded = np.pad(need, blend_frames, mode="edge")
     held = np.lib.stride_tricks.sliding_window_view(padded, width).max(axis=1)
     padded = np.pad(held, blend_frames, mode="edge")
     smooth = np.lib.stride_tricks.sliding_window_view(padded, width).mean(axis=1)
     return smooth[:, None] * np.array([0.0, 0.0, 1.0])
+
+
+def _drop_to_reach(w: np.ndarray, reach: float) -> np.ndarray:
+    """(F,) the least drop of the root that brings a point ``w`` (F, 3) from the root within
+    ``reach`` (0 if it is; the point's depth if nothing vertical will do)."""
+    room = np.sqrt(np.maximum(reach**2 - np.sum(w[:, :2] ** 2, axis=1), 0.0))
+    return np.clip(-w[:, 2] - room, 0.0, None)
 
 
 def _root_shift(goals: np.ndarray, contacts: np.ndarray) -> np.ndarray:
@@ -496,12 +504,39 @@ def _leg_rotations(leg: _Leg, k: int, root: np.ndarray, carry: np.ndarray, plan:
     lower_now = middle @ w0
     lower_dir = fallback(plan.lower[:, k], lower_now)
     lower_dir = lower_dir / np.linalg.norm(lower_dir, axis=-1, keepdims=True)
-    r_upper, r_middle = foot_lock.two_bone_ik(
-        root, elbow, wrist, goal - np.linalg.norm(w0) * lower_dir
-    )
+    reach = 0.999 * np.linalg.norm([a0, m0], axis=1).sum()
+    wrist_goal = _reachable_wrist(root, goal, np.linalg.norm(w0), lower_dir, reach)
+    r_upper, r_middle = foot_lock.two_bone_ik(root, elbow, wrist, wrist_goal)
     upper = r_upper @ upper
     middle = r_middle @ r_upper @ middle
     elbow = root + upper @ a0
     wrist = elbow + middle @ m0
     lower = rotation_between(middle @ w0, goal - wrist) @ middle
     return upper, middle, lower, elbow, wrist
+
+
+def _reachable_wrist(root, goal, length: float, direction, reach: float) -> np.ndarray:
+    """Wrist goals (F, 3): ``length`` from the paw goals (F, 3) against ``direction`` (F, 3),
+    the lower segment's wanted direction, or where that wrist would be farther than ``reach``
+    from the leg's root (F, 3), the least turn of it towards the root that brings it within.
+    """
+    v0 = -direction
+    to_root = root - goal
+    v1 = to_root / np.maximum(np.linalg.norm(to_root, axis=-1, keepdims=True), 1e-12)
+    angle = np.arccos(np.clip(np.sum(v0 * v1, axis=-1), -1.0, 1.0))[:, None]
+
+    def towards_root(t: np.ndarray) -> np.ndarray:
+        sin = np.maximum(np.sin(angle), 1e-9)
+        v = (np.sin((1.0 - t) * angle) * v0 + np.sin(t * angle) * v1) / sin
+        return np.where(angle > 1e-6, v, v0)
+
+    def inside(t: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(goal + length * towards_root(t) - root, axis=-1) <= reach
+
+    lo, hi = np.zeros((len(goal), 1)), np.ones((len(goal), 1))
+    for _ in range(30):  # bisection: the wrist's distance to the root falls as t grows
+        t = 0.5 * (lo + hi)
+        ok = inside(t)[:, None]
+        hi, lo = np.where(ok, t, hi), np.where(ok, lo, t)
+    t = np.where(inside(np.zeros_like(lo))[:, None], 0.0, hi)
+    return goal + length * towards_root(t)

@@ -7,21 +7,28 @@ from the wolf, and the MANN dog skeleton imported from another clip with Blender
 importer. Every check reads the target's *evaluated* pose.
 """
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-DATA = Path(os.environ.get("POSE_FROM_VIDEO_MOCAP") or REPO.parent / "shared" / "data")
-MANN = DATA / "quadruped" / "mann_dog_bvh"
+from tests.blender.helpers_quadruped import (
+    LEGS,
+    MANN,
+    REPO,
+    RIGS,
+    SKELETON,
+    build_rig,
+    evaluated_legs,
+    leg_lengths,
+    marker_armature,
+    paw_errors,
+    retarget,
+    slide_cm,
+    source_legs,
+)
+
 WALK = MANN / "D1_009_KAN01_001.bvh"  # dog_walk03
-SKELETON = MANN / "D1_001_KAN01_001.bvh"  # another clip: the target skeleton and its action
 N_FRAMES = 120
 GENERATED_FRAMES = 40  # the bake solves a generated rig's constraints frame by frame: slow
-LEGS = ("left_front", "right_front", "left_hind", "right_hind")
-RIGS = ("wolf", "horse", "cat", "wolf_generated", "mann_dog")
 ADDON = "pose_from_video"
 
 
@@ -55,135 +62,66 @@ def walk():
 
 
 def _source(walk, n_frames: int = N_FRAMES):
-    import bpy
-
-    from core.quadruped.markers import load_marker_set
-    from pose_from_video.quadruped.armature import create_marker_armature
-
-    positions, fps = walk[0][:n_frames], walk[1]
-    frames = 1.0 + np.arange(len(positions))
-    return create_marker_armature(
-        bpy.context, "Dog", load_marker_set("dog"), positions, frames, {"fps": fps}
-    )
-
-
-def build_rig(kind: str):
-    """A target rig: a Rigify animal metarig, one generated from the wolf, or the MANN dog
-    skeleton (with the BVH's own action, the user's)."""
-    import bpy
-
-    if kind == "mann_dog":
-        bpy.ops.import_anim.bvh(filepath=str(SKELETON), global_scale=0.01)
-        return bpy.context.active_object
-    getattr(bpy.ops.object, f"armature_{kind.split('_')[0]}_metarig_add")()
-    meta = bpy.context.active_object
-    if kind != "wolf_generated":
-        return meta
-    bpy.ops.object.mode_set(mode="EDIT")  # no face: it is most of the generation time
-    bones = meta.data.edit_bones
-    for bone in [bones["face"], *bones["face"].children_recursive]:
-        bones.remove(bone)
-    bpy.ops.object.mode_set(mode="OBJECT")
-    before = set(bpy.data.objects)
-    assert bpy.ops.pose.rigify_generate() == {"FINISHED"}
-    (rig,) = [o for o in set(bpy.data.objects) - before if o.type == "ARMATURE"]
-    return rig
-
-
-def _retarget(source_obj, target, **config):
-    from core.retarget.transfer import RetargetConfig
-    from pose_from_video.quadruped import retarget as qr
-
-    source = qr.quadruped_source(source_obj)
-    action, result, bone_map = qr.retarget_quadruped_onto(source, target, RetargetConfig(**config))
-    return source, action, result, bone_map
-
-
-def _evaluated_legs(target, bone_map, frames) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (F, 4, 3) of the rig's leg roots and paws, evaluated."""
-    from pose_from_video.retarget import bridge
-
-    heads, tails = bridge.evaluated_heads_tails(target, frames)
-    world = np.asarray(target.matrix_world)
-    heads, tails = (x @ world[:3, :3].T + world[:3, 3] for x in (heads, tails))
-    names = target.data.bones.keys()
-    roots = heads[:, [names.index(bone_map.legs[leg][0][0]) for leg in LEGS]]
-    paws = tails[:, [names.index(bone_map.legs[leg][2][-1]) for leg in LEGS]]
-    return roots, paws
-
-
-def _leg_lengths(target, bone_map) -> np.ndarray:
-    """(4,) each rig leg's elbow (stifle) -> wrist (hock) -> paw length, rest pose."""
-    bones = target.data.bones
-    out = []
-    for leg in LEGS:
-        upper, middle, lower = bone_map.legs[leg]
-        points = [bones[middle[0]].head_local, bones[lower[0]].head_local]
-        points = np.array([*points, bones[lower[-1]].tail_local])
-        out.append(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
-    return np.array(out) * target.matrix_world.to_scale()[0]
-
-
-def _source_legs(source):
-    """The source's leg roots centre (F, 3), paws (F, 4, 3) and elbow-to-paw length."""
-    ms = source.marker_set
-    chains = [ms.index(ms.chains[leg]) for leg in LEGS]
-    p = source.positions
-    centre = 0.25 * sum(p[:, c[0]] for c in chains)
-    paws = np.stack([p[:, c[-1]] for c in chains], axis=1)
-    length = sum(
-        np.median(np.linalg.norm(np.diff(p[:, c[1:]], axis=1), axis=-1), 0).sum() for c in chains
-    )
-    return centre, paws, length
-
-
-def paw_errors(source, target, bone_map) -> np.ndarray:
-    """(F, 4) how far (metres) each rig paw is from the source paw mapped onto the rig.
-
-    Horizontal: the paw relative to the rig's leg-root centre against the source paw relative
-    to the source's centre, scaled by the legs' ratio, less its median (the rigs' leg roots sit
-    elsewhere than the withers and sacrum); vertical: heights above each one's lowest paw, the
-    source's scaled.
-    """
-    roots, paws = _evaluated_legs(target, bone_map, source.frames)
-    centre, src_paws, src_length = _source_legs(source)
-    ratio = _leg_lengths(target, bone_map).sum() / src_length
-    horizontal = (paws - roots.mean(axis=1, keepdims=True))[..., :2]
-    horizontal -= ratio * (src_paws - centre[:, None])[..., :2]
-    horizontal -= np.median(horizontal, axis=0)
-    vertical = (paws[..., 2] - np.percentile(paws[..., 2], 2)) - ratio * (
-        src_paws[..., 2] - np.percentile(src_paws[..., 2], 2)
-    )
-    return np.hypot(np.linalg.norm(horizontal, axis=-1), vertical)
-
-
-def slide_cm(paws: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """(4,) mean horizontal travel (cm) of each paw (F, 4, 3) over its contact runs."""
-    from core.retarget.foot_lock import foot_skate_cm
-
-    return np.array([foot_skate_cm(paws[:, k], contacts[:, k]) for k in range(4)])
+    return marker_armature(walk[0][:n_frames], walk[1])
 
 
 @pytest.mark.parametrize("kind", RIGS)
 def test_the_paws_follow_the_source_paws(walk, kind):
     source_obj = _source(walk, GENERATED_FRAMES if kind == "wolf_generated" else N_FRAMES)
     target = build_rig(kind)
-    source, action, result, bone_map = _retarget(source_obj, target, foot_lock=False)
+    source, action, result, bone_map = retarget(source_obj, target, foot_lock=False)
     expected = {"wolf_generated": "rigify_wolf_generated", "mann_dog": "mann_dog"}
     assert bone_map.preset == expected.get(kind, f"rigify_{kind}")
     assert target.animation_data.action == action
     error = paw_errors(source, target, bone_map)
-    leg = _leg_lengths(target, bone_map).mean()
+    leg = leg_lengths(target, bone_map).mean()
     # measured (py313): worst paw 2.3 % (wolf), 3.1 % (horse), 2.4 % (cat), 2.4 % (generated),
     # 1.3 % (MANN) of the elbow-to-paw length; the median under 1 %
     assert error.max() < 0.06 * leg, (kind, error.max() / leg)
     assert np.median(error) < 0.015 * leg, (kind, np.median(error) / leg)
     # the paws' own motion: a walk lifts each paw, the rig's by about the legs' ratio
-    _, paws = _evaluated_legs(target, bone_map, source.frames)
+    _, paws = evaluated_legs(target, bone_map, source.frames)
     lift = np.ptp(paws[..., 2], axis=0)
-    _, src_paws, src_length = _source_legs(source)
-    ratio = _leg_lengths(target, bone_map).sum() / src_length
+    _, src_paws, src_length = source_legs(source)
+    ratio = leg_lengths(target, bone_map).sum() / src_length
     np.testing.assert_allclose(lift, ratio * np.ptp(src_paws[..., 2], axis=0), rtol=0.25)
+
+
+def test_on_its_own_skeleton_the_dogs_lower_legs_land_on_the_source_joints(walk):
+    """Source and target are the same dog (the MANN skeleton of another clip): the rig's paws,
+    wrists and hocks follow the source's markers of those joints, up to where the rig stands
+    (a constant offset), with no scaling (root scale 1)."""
+    from pose_from_video.retarget import bridge
+
+    source_obj = _source(walk)
+    target = build_rig("mann_dog")
+    source, _, result, _ = retarget(source_obj, target, foot_lock=False)
+    assert result.scale == pytest.approx(1.0, abs=0.01)
+    heads, tails = bridge.evaluated_heads_tails(target, source.frames)
+    names, markers = target.data.bones.keys(), source.marker_set.markers
+    errors = {}
+    for side in ("left", "right"):
+        bone = side.title()
+        for ends, name, marker in (
+            (heads, "Hand", "wrist"),
+            (tails, "Hand", "front_paw"),
+            (heads, "Foot", "hock"),
+            (tails, "Foot", "hind_paw"),
+        ):
+            d = (
+                ends[:, names.index(f"{bone}{name}")]
+                - source.positions[:, markers.index(f"{side}_{marker}")]
+            )
+            errors[f"{side}_{marker}"] = np.linalg.norm(d - np.median(d, axis=0), axis=-1)
+    # measured (py313, D1_009 onto D1_001's skeleton): paws and hocks within 0.1 cm; the
+    # wrists' 95th percentile 0.9 cm (left) and 3.4 cm (right): the rig's shoulder joints ride
+    # rigidly on its body, the dog's on its shoulder blades, so a front leg may not reach its
+    # wrist goal and the lower group turns to put the paw on its goal instead
+    for joint, e in errors.items():
+        if "paw" in joint or "hock" in joint:
+            assert e.max() < 0.002, (joint, e.max())
+        else:
+            assert np.percentile(e, 95) < 0.04 and np.median(e) < 0.005, (joint, e)
 
 
 @pytest.mark.parametrize(
@@ -192,14 +130,14 @@ def test_the_paws_follow_the_source_paws(walk, kind):
 def test_foot_locking_keeps_planted_paws_still(walk, kind):
     source_obj = _source(walk)
     target = build_rig(kind)
-    source, _, free, bone_map = _retarget(source_obj, target, foot_lock=False)
-    _, free_paws = _evaluated_legs(target, bone_map, source.frames)
-    source, _, locked, _ = _retarget(source_obj, target, foot_lock=True)
-    _, locked_paws = _evaluated_legs(target, bone_map, source.frames)
+    source, _, free, bone_map = retarget(source_obj, target, foot_lock=False)
+    _, free_paws = evaluated_legs(target, bone_map, source.frames)
+    source, _, locked, _ = retarget(source_obj, target, foot_lock=True)
+    _, locked_paws = evaluated_legs(target, bone_map, source.frames)
     contacts = locked.contacts
     assert contacts.shape == (N_FRAMES, 4) and (contacts.sum(axis=0) > 10).all()
     before, after = slide_cm(free_paws, contacts), slide_cm(locked_paws, contacts)
-    leg_cm = 100.0 * _leg_lengths(target, bone_map).mean()
+    leg_cm = 100.0 * leg_lengths(target, bone_map).mean()
     # measured (py313): 2-15 cm of slide per contact unlocked, under 0.1 cm locked
     assert (before > 0.02 * leg_cm).all(), before
     assert (after < 0.005 * leg_cm).all() and (after < 0.1 * before).all(), (before, after)
@@ -215,7 +153,7 @@ def test_the_users_action_is_not_overwritten(walk):
     user_action = target.animation_data.action
     keys = {k: v.copy() for k, v in fcurve_values(user_action).items()}
     assert keys
-    _, action, result, _ = _retarget(source_obj, target)
+    _, action, result, _ = retarget(source_obj, target)
     assert action != user_action and target.animation_data.action == action
     assert action[PREVIOUS_ACTION_PROP] == user_action
     after = fcurve_values(user_action)
@@ -225,7 +163,7 @@ def test_the_users_action_is_not_overwritten(walk):
     assert info["preset"] == "mann_dog" and info["marker_set"] == "dog"
     assert set(info["skate_cm"]) == set(LEGS)
     # a second retarget makes another action and keeps the first
-    _, second, _, _ = _retarget(source_obj, target)
+    _, second, _, _ = retarget(source_obj, target)
     assert second != action and second[PREVIOUS_ACTION_PROP] == action
 
 
@@ -236,7 +174,7 @@ def test_a_rig_no_preset_knows_is_mapped_by_its_names(walk):
     target = build_rig("wolf")
     for bone in target.data.bones:  # "thigh.L" -> "thigh_L": no preset detects it any more
         bone.name = bone.name.replace(".L", "_L").replace(".R", "_R")
-    source, _, result, bone_map = _retarget(source_obj, target, foot_lock=False)
+    source, _, result, bone_map = retarget(source_obj, target, foot_lock=False)
     assert bone_map.preset == "fuzzy"
     assert bone_map.legs["left_front"] == (
         ("front_thigh_L",),
@@ -246,7 +184,7 @@ def test_a_rig_no_preset_knows_is_mapped_by_its_names(walk):
     assert bone_map.legs["right_hind"] == (("thigh_R",), ("shin_R",), ("foot_R", "toe_R"))
     assert bone_map.hips == "spine.004"
     error = paw_errors(source, target, bone_map)
-    assert error.max() < 0.06 * _leg_lengths(target, bone_map).mean()
+    assert error.max() < 0.06 * leg_lengths(target, bone_map).mean()
     assert bpy.data.objects["metarig"] == target
 
 
@@ -269,7 +207,7 @@ def test_a_rig_without_legs_gets_one_clear_error(walk):
     bpy.ops.object.mode_set(mode="OBJECT")
     actions = set(bpy.data.actions)
     with pytest.raises(InputError, match=r"expected the four legs of a quadruped .* in 'Snake'"):
-        _retarget(source_obj, snake)
+        retarget(source_obj, snake)
     wolf = build_rig("wolf")
     from core.retarget.transfer import RetargetConfig
     from pose_from_video.quadruped import retarget as qr
