@@ -1,0 +1,105 @@
+"""A quadruped solve put back into the image and into a world: projection, residuals, world poses.
+
+``reconstruction.solve_quadruped`` returns normalised poses (withers at the origin, heading
+removed) and, per frame, the voted view (azimuth, elevation) and the scale (image units per
+metre) of a scaled orthographic camera. Its control term compares the projected feature markers
+with the tracked ones after centring both, so the image translation is the one that puts the
+projected features' centroid on the tracked features' centroid (``image_offsets``; frames
+without every feature marker take it interpolated from the frames around them).
+
+World poses (``world_positions``): a pose seen from azimuth a looks like the pose turned by -a
+about the vertical seen from azimuth 0 (``reconstruction.aligned_neighbours``), so every frame
+is turned into the frame of one fixed camera at azimuth 0 (looking along +y, image right = +x)
+and moved so that it projects where it was tracked: the animal crosses the image along x. The
+depth along the view is unknown (orthographic); the whole motion is shifted so that the root
+starts above the origin and the lowest paw touches z = 0.
+"""
+
+import numpy as np
+
+from ..body.projection import camera_axes
+from ..errors import InputError
+from .normalisation import rotation_z
+from .reconstruction import QuadrupedSolveResult
+
+
+def _checked(result: QuadrupedSolveResult, feature_up: np.ndarray) -> np.ndarray:
+    feat = np.asarray(feature_up, dtype=np.float64)
+    m = len(result.positions)
+    if feat.ndim != 3 or feat.shape[0] != m or feat.shape[2] != 2:
+        raise InputError(f"expected feature tracks of shape ({m}, n_features, 2), got {feat.shape}")
+    return feat
+
+
+def projected_up(result: QuadrupedSolveResult) -> np.ndarray:
+    """(M, n_markers, 2) the normalised poses through each frame's camera, image units, before
+    the translation (``image_offsets``)."""
+    axes = camera_axes(result.azimuth, result.elevation)  # (M, 2, 3)
+    return np.einsum("mnk,mdk->mnd", result.positions, axes) * result.scale[:, None, None]
+
+
+def image_offsets(
+    result: QuadrupedSolveResult, feature_up: np.ndarray, feature_index: np.ndarray
+) -> np.ndarray:
+    """(M, 2) the image translation of each frame: tracked minus projected feature centroid.
+
+    Parameters
+    ----------
+    result : the solve.
+    feature_up : (M, F, 2) the tracked feature markers, image (right, up), NaN where missing.
+    feature_index : (F,) their columns in the marker set.
+    """
+    feat = _checked(result, feature_up)
+    proj = projected_up(result)[:, np.asarray(feature_index)]
+    complete = np.isfinite(feat).all(axis=(1, 2))
+    if not complete.any():
+        raise InputError("expected a frame with every feature marker tracked, got none")
+    out = np.full((len(feat), 2), np.nan)
+    out[complete] = feat[complete].mean(axis=1) - proj[complete].mean(axis=1)
+    frames = np.arange(len(feat))
+    for d in range(2):
+        out[:, d] = np.interp(frames, frames[complete], out[complete, d])
+    return out
+
+
+def image_points(
+    result: QuadrupedSolveResult, feature_up: np.ndarray, feature_index: np.ndarray
+) -> np.ndarray:
+    """(M, n_markers, 2) every marker of the solve in the image, (right, up) image units."""
+    offsets = image_offsets(result, feature_up, feature_index)
+    return projected_up(result) + offsets[:, None, :]
+
+
+def residuals(points_up: np.ndarray, tracked_up: np.ndarray) -> np.ndarray:
+    """(M,) per frame the mean distance (image units) of tracked points (M, n, 2) to the
+    solve's image points (M, n, 2) of the same markers; NaN in frames with none tracked."""
+    d = np.linalg.norm(np.asarray(points_up) - np.asarray(tracked_up), axis=-1)
+    seen = np.isfinite(d)
+    total = np.where(seen, d, 0.0).sum(axis=1)
+    count = seen.sum(axis=1)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def world_positions(
+    result: QuadrupedSolveResult,
+    feature_up: np.ndarray,
+    feature_index: np.ndarray,
+    root_index: int,
+    paw_index: np.ndarray,
+) -> np.ndarray:
+    """(M, n_markers, 3) world poses, metres, Z up, in the frame of a camera at azimuth 0.
+
+    Parameters
+    ----------
+    result, feature_up, feature_index : as ``image_offsets``.
+    root_index : the root marker's column (withers), placed above the origin on frame 0.
+    paw_index : the paws' columns; the lowest paw over the clip touches z = 0.
+    """
+    offsets = image_offsets(result, feature_up, feature_index)
+    turned = np.einsum("mij,mnj->mni", rotation_z(np.radians(-result.azimuth)), result.positions)
+    axes0 = camera_axes(np.zeros_like(result.elevation), result.elevation)  # (M, 2, 3)
+    # Orthonormal rows: axes0.T @ offset is the point of the image plane projecting to offset.
+    root = np.einsum("mdk,md->mk", axes0, offsets) / result.scale[:, None]
+    world = turned + root[:, None, :]
+    shift = np.array([*world[0, root_index, :2], np.min(world[:, np.asarray(paw_index), 2])])
+    return world - shift

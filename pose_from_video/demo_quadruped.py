@@ -1,0 +1,267 @@
+"""A short rendered video of a quadruped mannequin walking a MoCap clip, with its true markers.
+
+Used by the quadruped demo (``scripts/demo_quadruped.py``) and the Blender end-to-end test::
+
+    video = render_quadruped_video(folder, QuadrupedRenderSettings(n_frames=20))
+    clip = demo_render.load_movie_clip(video)    # the frames as an image-sequence Movie Clip
+
+The mannequin is built from the marker set alone (seed ch. 8 works on markers): a dark grey
+capsule between the two markers of every bone of the set (``MarkerSet.bones``: withers -> neck ->
+head, withers -> sacrum -> tail, the legs), thicker for the trunk, and a flat-coloured sphere
+at each tracked marker (the head and the four paws by default, in the colours the marker set's
+preset gives them). The spheres are drawn in front of the body, like marker patches, so only
+another sphere can hide one. A fixed orthographic camera looks from ``azimuth_deg`` off the
+animal's right side (the seed's azimuth convention: 0 is the right side, 90 the front) and
+``elevation_deg`` above the horizon; Workbench renders headless. The scene is a new one,
+removed afterwards with everything made for it, so the caller's data is left as it was.
+
+``QuadrupedVideo.points`` are the tracked markers' centres projected by the Blender camera
+(``world_to_camera_view``), pixels x right, y down, origin top-left (``core.formats.tracks``);
+``all_points`` every marker of the set projected the same way and ``positions`` the markers as
+rendered (metres, Z up, the withers' path centred on the origin horizontally).
+"""
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..core.quadruped.markers import MarkerSet, load_marker_set
+from ..core.quadruped.normalisation import headings
+from ..core.quadruped.readers import read_quadruped
+from . import demo_render
+from .paths import shared_data_dir
+
+DEFAULT_CLIP = shared_data_dir() / "quadruped" / "mann_dog_bvh" / "D1_007_KAN01_001.bvh"
+BODY_COLOUR = (0.07, 0.07, 0.08)
+MARKER_RADIUS = 0.03  # metres: about 10 px across at the default framing
+HEAD_RADIUS = 0.045
+# Capsule radii (metres) by the bone's tail marker: the trunk, neck, tail and the leg segments.
+_RADII = {"sacrum": 0.085, "neck": 0.055, "head": 0.04, "tail": 0.018}
+_LIMB_RADIUS = 0.022
+_UPPER_LIMB_RADIUS = 0.035
+_NAME = "pose_from_video_render"
+
+
+@dataclass(frozen=True)
+class QuadrupedRenderSettings:
+    """What ``render_quadruped_video`` renders.
+
+    Attributes
+    ----------
+    n_frames : frames to render, of ``clip`` from frame ``first_frame`` (at ``fps``).
+    size : (width, height) in pixels.
+    clip : a quadruped MoCap file (``core.quadruped.readers.read_quadruped``).
+    azimuth_deg, elevation_deg : the orthographic camera, degrees about the vertical from the
+        animal's right side (its mean heading over the frames) and above the horizon.
+    markers : the markers drawn as coloured spheres (None: the marker set's F5, head and paws).
+    fps : the frame rate the clip is resampled to.
+    """
+
+    n_frames: int = 40
+    size: tuple[int, int] = (640, 360)
+    clip: str | os.PathLike = DEFAULT_CLIP
+    first_frame: int = 60
+    azimuth_deg: float = 20.0
+    elevation_deg: float = 10.0
+    markers: tuple[str, ...] | None = None
+    fps: float = 30.0
+
+
+@dataclass(frozen=True)
+class QuadrupedVideo:
+    """A rendered quadruped video and its ground truth.
+
+    Attributes
+    ----------
+    frames_dir, first_frame : the PNG frames ``frame_0001.png`` ... and the first one's path.
+    marker_set : the marker set of the clip.
+    joint_names : the markers drawn as spheres, the columns of ``points``.
+    points : (n_frames, n_tracked, 2) their true centres in pixels (x right, y down).
+    all_points : (n_frames, n_markers, 2) every marker of the set projected alike.
+    positions : (n_frames, n_markers, 3) the markers as rendered, metres, Z up.
+    image_size, fps, mocap_frames : the video's size, rate and the clip's frames rendered.
+    pixels_per_metre, marker_radius_px : the camera's scale and the paw spheres' radius in px.
+    clip_id : the rendered clip's id (to hold it out of a knowledge base).
+    colours : marker -> the RGB of its sphere.
+    """
+
+    frames_dir: Path
+    first_frame: Path
+    marker_set: MarkerSet
+    joint_names: tuple[str, ...]
+    points: np.ndarray
+    all_points: np.ndarray
+    positions: np.ndarray
+    image_size: tuple[int, int]
+    fps: float
+    mocap_frames: np.ndarray
+    pixels_per_metre: float
+    marker_radius_px: float
+    clip_id: str
+    colours: dict
+
+    @property
+    def n_frames(self) -> int:
+        return self.points.shape[0]
+
+    def frame_path(self, frame: int) -> Path:
+        """The PNG of 0-based ``frame``."""
+        return self.frames_dir / f"frame_{frame + 1:04d}.png"
+
+
+def render_quadruped_video(
+    folder: str | os.PathLike, settings: QuadrupedRenderSettings | None = None
+) -> QuadrupedVideo:
+    """Render the mannequin walking the settings' frames into ``folder``; the video and truth."""
+    settings = settings or QuadrupedRenderSettings()
+    clip = read_quadruped(Path(settings.clip), fps=settings.fps)
+    marker_set = load_marker_set(_marker_set_name(clip))
+    first, n = settings.first_frame, settings.n_frames
+    positions = clip.positions[first : first + n]
+    if first < 0 or len(positions) != n or not np.isfinite(positions).all():
+        raise ValueError(
+            f"expected {n} complete frames from frame {first} of {settings.clip}, got "
+            f"{len(positions)} of {clip.n_frames}"
+        )
+    withers = positions[:, marker_set.markers.index(marker_set.root)]
+    positions = positions - np.array([*withers.mean(axis=0)[:2], 0.0])
+    tracked = tuple(settings.markers or marker_set.features["F5"])
+    colours = marker_colours(marker_set, tracked)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    scene = bpy.data.scenes.new(f"{_NAME}_quadruped")
+    made: list = []
+    try:
+        made.append(demo_render._setup_scene(scene, settings.size))
+        spheres = [
+            demo_render._sphere(scene, m, colours[m], _marker_radius(m), made) for m in tracked
+        ]
+        bones = marker_bones(marker_set)
+        sticks = [
+            demo_render._stick(scene, f"{a}_{b}", _bone_radius(b), made, BODY_COLOUR)
+            for a, b in bones
+        ]
+        camera = _camera(scene, positions, marker_set, settings, made)
+        objects = dict(zip(tracked, spheres, strict=True)), list(zip(bones, sticks, strict=True))
+        projected = _render(scene, folder, positions, marker_set, objects, camera)
+        # An orthographic camera's scale spans the image's larger side (sensor fit AUTO).
+        pixels_per_metre = max(settings.size) / camera.data.ortho_scale
+    finally:
+        for block in made:
+            demo_render._collection_of(block).remove(block)
+        bpy.data.scenes.remove(scene)
+    cols = list(marker_set.index(tracked))
+    return QuadrupedVideo(
+        frames_dir=folder,
+        first_frame=folder / "frame_0001.png",
+        marker_set=marker_set,
+        joint_names=tracked,
+        points=projected[:, cols],
+        all_points=projected,
+        positions=positions,
+        image_size=(int(settings.size[0]), int(settings.size[1])),
+        fps=float(settings.fps),
+        mocap_frames=np.arange(first, first + n),
+        pixels_per_metre=float(pixels_per_metre),
+        marker_radius_px=float(MARKER_RADIUS * pixels_per_metre),
+        clip_id=str(clip.meta.get("clip_id", clip.name)),
+        colours=colours,
+    )
+
+
+def _marker_set_name(clip) -> str:
+    """The marker set of a clip read by ``read_quadruped`` (its source preset's)."""
+    from ..core.quadruped.markers import load_source_preset
+
+    return load_source_preset(clip.meta["source"])[0].marker_set
+
+
+def marker_bones(marker_set: MarkerSet) -> list[tuple[str, str]]:
+    """(head marker, tail marker) of every bone of the marker set (``MarkerSet.bones``)."""
+    return [(b.head, b.tail) for b in marker_set.bones]
+
+
+def marker_colours(marker_set: MarkerSet, names) -> dict:
+    """marker -> RGB of its sphere: the preset's ``colours``, white for a marker without one."""
+    table = getattr(marker_set, "colours", {}) or {}
+    return {m: tuple(float(c) for c in table.get(m, (1.0, 1.0, 1.0))) for m in names}
+
+
+def _marker_radius(marker: str) -> float:
+    return HEAD_RADIUS if marker == "head" else MARKER_RADIUS
+
+
+def _bone_radius(tail: str) -> float:
+    if tail in _RADII:
+        return _RADII[tail]
+    if tail.endswith(("elbow", "knee")):
+        return _UPPER_LIMB_RADIUS
+    return _LIMB_RADIUS
+
+
+def _view_azimuth(positions: np.ndarray, marker_set: MarkerSet, settings) -> float:
+    """The camera's world azimuth (degrees): the settings' azimuth from the right side of the
+    animal's mean heading (a normalised pose seen from a equals the world seen from a + h)."""
+    h = headings(positions, marker_set)
+    mean = np.degrees(np.arctan2(np.sin(h).mean(), np.cos(h).mean()))
+    return float(mean + settings.azimuth_deg)
+
+
+def _camera(scene, positions: np.ndarray, marker_set: MarkerSet, settings, made: list):
+    """An orthographic camera at the settings' view, framing every marker with a margin."""
+    from mathutils import Matrix
+
+    from ..core.body.projection import camera_axes, view_direction
+
+    az = _view_azimuth(positions, marker_set, settings)
+    el = settings.elevation_deg
+    right, up = camera_axes(az, el)
+    look = view_direction(az, el)
+    flat = positions.reshape(-1, 3)
+    u, v = flat @ right, flat @ up
+    # The middle of the markers' extent in the image, at the depth of their middle.
+    mid = 0.5 * (flat.min(axis=0) + flat.max(axis=0))
+    centre = mid + (0.5 * (u.min() + u.max()) - mid @ right) * right
+    centre += (0.5 * (v.min() + v.max()) - mid @ up) * up
+    data = bpy.data.cameras.new(f"{_NAME}_quadruped_camera")
+    data.type = "ORTHO"
+    obj = bpy.data.objects.new(f"{_NAME}_quadruped_camera", data)
+    scene.collection.objects.link(obj)
+    made.extend([obj, data])
+    # A camera looks down its -Z with +Y up: its axes' columns are right, up and -look.
+    rot = np.column_stack([right, up, -look])
+    matrix = Matrix([list(r) for r in rot]).to_4x4()
+    matrix.translation = tuple(centre - 5.0 * look)
+    obj.matrix_world = matrix
+    scene.camera = obj
+    aspect = settings.size[0] / settings.size[1]
+    extent = max(np.ptp(u), np.ptp(v) * aspect)
+    data.ortho_scale = 1.15 * extent + 4 * HEAD_RADIUS
+    return obj
+
+
+def _render(scene, folder: Path, positions, marker_set: MarkerSet, objects, camera) -> np.ndarray:
+    """Pose the spheres and capsules on each frame and render it to ``folder``; every marker
+    projected by the camera (F, n_markers, 2), pixels y down."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    spheres, sticks = objects
+    index = {m: i for i, m in enumerate(marker_set.markers)}
+    width, height = scene.render.resolution_x, scene.render.resolution_y
+    out = np.zeros((len(positions), marker_set.n_markers, 2))
+    for t, pose in enumerate(positions):
+        for name, obj in spheres.items():
+            obj.location = pose[index[name]]
+        for (a, b), obj in sticks:
+            demo_render._place_stick(obj, pose[index[a]], pose[index[b]])
+        scene.view_layers[0].update()
+        for j, p in enumerate(pose):
+            ndc = world_to_camera_view(scene, camera, Vector(p))
+            out[t, j] = ndc.x * width, (1.0 - ndc.y) * height
+        scene.render.filepath = str(folder / f"frame_{t + 1:04d}.png")
+        bpy.ops.render.render(write_still=True, scene=scene.name)
+    return out
