@@ -2,7 +2,9 @@
 
 A ``POST_PIXEL`` draw handler of the Clip Editor's main region draws, for the clip's result
 armature (``video/bridge.py``'s ``result_for_clip``), the projected joints stored with
-``store_projection`` as lines between canonical parents and children.
+``store_projection`` as lines between canonical parents and children, or for a quadruped's
+markers between the head and tail markers of its marker set's bones
+(``video/marker_sets.py``'s ``segment_pairs``).
 
 Coordinates: the Clip Editor sets its main region's ``View2D`` so that view coordinates are the
 frame's pixels, origin bottom-left, y up, with y scaled by ``1 / pixel_aspect`` (Blender's
@@ -15,9 +17,9 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core.body.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
 from ..core.errors import InputError
 from .video import bridge
+from .video.marker_sets import segment_pairs
 
 COLOUR = (1.0, 0.55, 0.1, 0.9)
 LINE_WIDTH = 2.0
@@ -26,17 +28,18 @@ _handle = None
 
 
 def skeleton_segments(points_px: np.ndarray, joint_names) -> np.ndarray:
-    """Line segments between canonical parents and children that are both present.
+    """Line segments between parents and children that are both present.
 
     Parameters
     ----------
     points_px : (n_joints, 2) pixels, NaN where a joint is missing.
-    joint_names : (n_joints,) canonical names of the rows; other names are ignored.
+    joint_names : (n_joints,) names of the rows: canonical joints (other names are ignored),
+        or the markers of one quadruped marker set, joined by its bones.
 
     Returns
     -------
     (n_segments, 2, 2) array: per segment the parent's point, then the child's, in the order of
-    the canonical joints.
+    the canonical joints (of the marker set's bones).
     """
     names = tuple(joint_names)
     p = np.asarray(points_px, dtype=np.float64)
@@ -44,10 +47,8 @@ def skeleton_segments(points_px: np.ndarray, joint_names) -> np.ndarray:
         raise InputError(f"expected points_px of shape ({len(names)}, 2), got {p.shape}")
     row = {name: i for i, name in enumerate(names)}
     segments = []
-    for child, parent in zip(CANONICAL_JOINTS, CANONICAL_PARENTS, strict=True):
-        if parent < 0:
-            continue
-        a, b = row.get(CANONICAL_JOINTS[parent]), row.get(child)
+    for parent, child in segment_pairs(names):
+        a, b = row.get(parent), row.get(child)
         if a is None or b is None or np.isnan(p[[a, b]]).any():
             continue
         segments.append(p[[a, b]])

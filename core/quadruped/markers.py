@@ -44,6 +44,10 @@ READERS = ("bvh", "deepmimic_dog3d", "keypoint_csv", "marker_csv")
 _PAIRS = Value("a list of [a, b] pairs", lambda x: isinstance(x, list))
 _SPEC_WORDS = "a joint name, {between = [a, b], t = 0.5} or {mean = [a, ...]}"
 _SPEC = Value(_SPEC_WORDS, lambda x: isinstance(x, str | dict))
+_NUMBERS = Value(
+    "a list of numbers",
+    lambda x: isinstance(x, list) and all(isinstance(v, int | float) for v in x),
+)
 _BONE = Table(
     keys={"head": STRING, "tail": STRING, "parent": STRING},
     required=("head", "tail"),
@@ -64,6 +68,8 @@ MARKER_SET_SCHEMA = Table(
             values=STRINGS, expected="a non-empty table of set = [markers]", non_empty=True
         ),
         "bones": Table(values=_BONE, expected="a non-empty table of bones", non_empty=True),
+        "colours": Table(values=_NUMBERS, expected="a table of marker = [r, g, b]"),
+        "layout": Table(values=_NUMBERS, expected="a table of marker = [forward, up]"),
     },
     required=("name", "markers", "root", "heading", "paws", "features"),
 )
@@ -115,6 +121,9 @@ class MarkerSet:
     computed from other markers of the set; features: set name -> markers.
     bones: the marker armature's bones (``pose_from_video/quadruped/armature.py``), parents
     first; every physical marker is the head or tail of one of them.
+    colours: marker -> (r, g, b) in [0, 1], its track's colour in Blender (and its sphere in
+    the demo); layout: marker -> (forward, up) metres from the root marker, where *Add Joint
+    Markers* puts it on a side view of a standing animal.
     """
 
     name: str
@@ -127,6 +136,8 @@ class MarkerSet:
     segments: tuple[tuple[str, str], ...] = ()
     virtual: dict = field(default_factory=dict)
     bones: tuple[MarkerBone, ...] = ()
+    colours: dict = field(default_factory=dict)
+    layout: dict = field(default_factory=dict)
     description: str = ""
     path: str = ""
 
@@ -270,9 +281,26 @@ def marker_set_from_dict(d: dict, name: str = "<dict>", path: str = "") -> Marke
         segments=segments,
         virtual=dict(virtual),
         bones=_bones(d.get("bones", {}), physical, d["root"], name),
+        colours=_vectors(d.get("colours", {}), markers, name, "colours", 3, (0.0, 1.0)),
+        layout=_vectors(d.get("layout", {}), physical, name, "layout", 2, (-10.0, 10.0)),
         description=d.get("description", ""),
         path=path,
     )
+
+
+def _vectors(table: dict, markers, name: str, key: str, n: int, bounds) -> dict:
+    """A table of marker = [n numbers within bounds], checked; marker -> tuple of floats."""
+    _known(table, markers, name, key)
+    out = {}
+    lo, hi = bounds
+    for marker, value in table.items():
+        ok = len(value) == n and all(not isinstance(v, bool) and lo <= v <= hi for v in value)
+        if not ok:
+            raise InputError(
+                f"{name}: expected {key}.{marker} {n} numbers in [{lo:g}, {hi:g}], got {value!r}"
+            )
+        out[marker] = tuple(float(v) for v in value)
+    return out
 
 
 def _bones(table: dict, physical: tuple[str, ...], root: str, name: str):

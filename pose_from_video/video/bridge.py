@@ -16,7 +16,8 @@ import numpy as np
 from ...core.body.canonical import CANONICAL_JOINTS, canonical_rest_skeleton
 from ...core.body.projection import camera_axes
 from ...core.errors import InputError
-from ...core.formats.tracks import TRACK_JOINTS, Tracks
+from ...core.formats.marker_sets import marker_names
+from ...core.formats.tracks import Tracks
 from ...core.solve.result import SolveResult
 from ..armature import (
     RESULT_KEY,
@@ -25,6 +26,8 @@ from ..armature import (
     residual_frames,
     rest_heads_from_offsets,
 )
+from . import marker_sets
+from .marker_sets import HUMAN, clip_marker_set
 
 # --- markers and tracks ------------------------------------------------------------------------
 #
@@ -33,6 +36,8 @@ from ..armature import (
 # Positions: marker.co is normalised to the frame, origin bottom-left, y up; core pixels are
 # (x * width, (1 - y) * height) with y down (``core.formats.tracks``).
 # Missing points are disabled ("muted") markers, or frames without a marker.
+# Names: a clip's tracks are named by one marker set (``marker_sets.clip_marker_set``): the
+# canonical joints, or a quadruped set's markers (``clip["pose_from_video_marker_set"]``).
 # Custom properties (all frames 0-based from the clip's first frame):
 #   clip["pose_from_video_keyframes"]        key frames a person verified (ints)
 #   clip["pose_from_video_known_3d"]         known 3D poses: JSON {"frames", "points"} (19 joints)
@@ -62,10 +67,11 @@ def scene_frame_of(clip: bpy.types.MovieClip, frame: int) -> int:
 def joint_tracks(
     clip: bpy.types.MovieClip, joint_names: tuple[str, ...] | list[str] | None = None
 ) -> dict[str, bpy.types.MovieTrackingTrack]:
-    """The clip's camera tracks named by canonical joints, in canonical order
-    (``joint_names`` given: only those that exist, in that order)."""
+    """The clip's camera tracks named by its marker set's joints (canonical joints, or a
+    quadruped set's markers), in the set's order (``joint_names`` given: only those that
+    exist, in that order)."""
     tracks = clip.tracking.tracks
-    names = TRACK_JOINTS if joint_names is None else tuple(joint_names)
+    names = marker_names(clip_marker_set(clip)) if joint_names is None else tuple(joint_names)
     return {name: tracks[name] for name in names if name in tracks}
 
 
@@ -101,9 +107,11 @@ def tracks_from_clip(
                 f"expected tracks named {list(joint_names)} in clip {clip.name!r}, "
                 f"got none for {missing}"
             )
+    marker_set = clip_marker_set(clip)
     if not found:
+        what = "canonical joints" if marker_set == HUMAN else f"the {marker_set} markers"
         raise InputError(
-            f"expected tracks named by canonical joints in clip {clip.name!r} "
+            f"expected tracks named by {what} in clip {clip.name!r} "
             "(add joint markers first), got none"
         )
     n_frames = int(clip.frame_duration)
@@ -117,7 +125,9 @@ def tracks_from_clip(
     if fps is None:
         fps = clip.fps if clip.fps > 0 else fps_from_scene(bpy.context.scene)
     keys = [k for k in keyframes_of_clip(clip) if k < n_frames]
-    known_frames, known_points = known_3d_of_clip(clip, n_frames)
+    known_frames, known_points = (), None
+    if marker_set == HUMAN:
+        known_frames, known_points = known_3d_of_clip(clip, n_frames)
     weights = track_weights_of_clip(clip, tuple(found), n_frames)
     if weights is not None:
         weights = np.where(np.isnan(points[..., 0]), np.nan, np.clip(weights, 0.0, 1.0))
@@ -131,6 +141,7 @@ def tracks_from_clip(
         known_frames,
         known_points,
         weights,
+        marker_set,
     )
 
 
@@ -224,6 +235,12 @@ def known_pose_frames(clip: bpy.types.MovieClip) -> tuple[int, ...]:
 def set_known_pose(clip: bpy.types.MovieClip, frame: int, positions: np.ndarray) -> None:
     """Make ``positions`` (19, 3; metres, Z up, world) the known pose of 0-based ``frame``
     (replacing one already there)."""
+    marker_set = clip_marker_set(clip)
+    if marker_set != HUMAN:
+        raise InputError(
+            f"expected a clip of human joint markers for a known 3D pose, got {marker_set} "
+            f"markers on clip {clip.name!r}"
+        )
     positions = np.asarray(positions, dtype=np.float64)
     if positions.shape != (19, 3) or not np.isfinite(positions).all():
         raise InputError(f"expected 19 finite joint positions (19, 3), got {positions.shape}")
@@ -255,9 +272,12 @@ def clip_from_tracks(
     become ``tracks.keyframes`` and its known 3D poses ``tracks``' (removed when there are
     none). Frame t of the tracks lands on clip frame t + 1.
 
-    Returns the tracks written, in ``tracks.joint_names`` order.
+    The clip's marker set becomes ``tracks.marker_set`` (InputError if it has joint tracks of
+    another set: a dog's ``head`` is not a person's). Returns the tracks written, in
+    ``tracks.joint_names`` order.
     """
     _clip_size(clip)
+    marker_sets.set_clip_marker_set(clip, tracks.marker_set)
     width, height = tracks.image_size
     n_frames = tracks.n_frames
     frames = np.arange(1, n_frames + 1)
@@ -266,6 +286,7 @@ def clip_from_tracks(
         track = clip.tracking.tracks.get(name)
         if track is None:
             track = clip.tracking.tracks.new(name=name, frame=1)
+            _colour_track(track, tracks.marker_set)
             shape = _marker_shape(clip)
         else:
             shape = _marker_shape_of(track)
@@ -332,24 +353,29 @@ def add_joint_tracks(
     frame: int,
     positions_px: np.ndarray | None = None,
     tracker: TrackerSettings | None = None,
+    marker_set: str = HUMAN,
 ) -> list[bpy.types.MovieTrackingTrack]:
     """Create a track per joint with one marker at core's 0-based ``frame``.
 
     Parameters
     ----------
     clip : a loaded Movie Clip.
-    joint_names : canonical joint names; joints that already have a track are skipped.
+    joint_names : joint names of ``marker_set`` (canonical joints for "human", a quadruped
+        set's markers otherwise); joints that already have a track are skipped.
     frame : 0-based frame of the clip (clip frame ``frame + 1``).
     positions_px : (n_joints, 2) pixels y down, one row per name of ``joint_names``; None places
         the markers in a T-pose in the middle of the frame, for the user to drag into place.
     tracker : marker sizes and colour channels (default ``TrackerSettings()``).
+    marker_set : whose joints these are; recorded on the clip (InputError if it has joint
+        tracks of another set). A quadruped's tracks get their preset's colours.
 
     Returns
     -------
     The new tracks (selected), in ``joint_names`` order.
     """
     names = tuple(joint_names)
-    positions_px = _new_marker_positions(clip, names, frame, positions_px)
+    positions_px = _new_marker_positions(clip, names, frame, positions_px, marker_set)
+    marker_sets.set_clip_marker_set(clip, marker_set)
     tracker = tracker or TrackerSettings()
     width, height = _clip_size(clip)
     corners, search_min, search_max = _marker_shape(clip, tracker.pattern_size, tracker.search_size)
@@ -367,23 +393,36 @@ def add_joint_tracks(
         track.use_red_channel, track.use_green_channel, track.use_blue_channel = (
             c in use for c in "RGB"
         )
+        _colour_track(track, marker_set)
         track.select = True
         created.append(track)
     return created
 
 
+def _colour_track(track: bpy.types.MovieTrackingTrack, marker_set: str) -> None:
+    """Give a new track its marker's preset colour, if the marker set has one."""
+    colour = marker_sets.track_colour(marker_set, track.name)
+    if colour is not None:
+        track.color = colour
+        track.use_custom_color = True
+
+
 def _new_marker_positions(
-    clip: bpy.types.MovieClip, names: tuple[str, ...], frame: int, positions_px
+    clip: bpy.types.MovieClip, names: tuple[str, ...], frame: int, positions_px, marker_set
 ) -> np.ndarray:
     """``add_joint_tracks``' inputs checked: its (n_joints, 2) pixel positions (the T-pose
-    layout for None)."""
-    unknown = [n for n in names if n not in CANONICAL_JOINTS]
+    layout, or a quadruped's side-view layout, for None)."""
+    allowed = marker_sets.trackable_names(marker_set)
+    unknown = [n for n in names if n not in allowed]
     if unknown:
-        raise InputError(f"expected canonical joint names {list(CANONICAL_JOINTS)}, got {unknown}")
+        what = "canonical joint" if marker_set == HUMAN else f"{marker_set} marker"
+        raise InputError(f"expected {what} names {list(allowed)}, got {unknown}")
     width, height = _clip_size(clip)
     if not 0 <= frame < clip.frame_duration:
         raise InputError(f"expected a frame in 0..{clip.frame_duration - 1}, got {frame}")
-    if positions_px is None:
+    if positions_px is None and marker_set != HUMAN:
+        positions_px = marker_sets.layout_px(marker_set, names, (width, height))
+    elif positions_px is None:
         positions_px = tpose_layout_px(names, (width, height))
     positions_px = np.asarray(positions_px, dtype=np.float64)
     if positions_px.shape != (len(names), 2) or not np.isfinite(positions_px).all():

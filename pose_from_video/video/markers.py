@@ -16,7 +16,8 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 from ...core.errors import InputError
 from ..retarget import bridge as retarget_bridge
 from . import bridge
-from .properties import TRACKING_METHODS, marker_joints
+from . import marker_sets
+from .properties import TRACKING_METHODS, active_marker_set
 
 
 def clip_from_context(context: bpy.types.Context) -> bpy.types.MovieClip | None:
@@ -50,7 +51,8 @@ def poll_clip_with_markers(cls, context: bpy.types.Context) -> bool:
 
 class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
     """Add a track for each joint of the marker set at the current frame, laid out as a T-pose
-    for you to drag onto the person (joints that already have a track are kept)"""
+    (a quadruped: standing, seen from its right) for you to drag onto the person or animal
+    (joints that already have a track are kept)"""
 
     bl_idname = "pose_from_video.add_markers"
     bl_label = "Add Joint Markers"
@@ -64,15 +66,20 @@ class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
         clip = clip_from_context(context)
         settings = context.scene.pose_from_video
         frame = bridge.clip_frame_index(clip, context.scene.frame_current)
-        names = marker_joints(settings.marker_set)
         try:
+            species = active_marker_set(settings)
+            names = marker_sets.trackable_names(species, settings.marker_set)
             tracker = bridge.TrackerSettings(settings.pattern_size, settings.search_size)
-            created = bridge.add_joint_tracks(clip, names, frame, tracker=tracker)
+            created = bridge.add_joint_tracks(
+                clip, names, frame, tracker=tracker, marker_set=species
+            )
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         kept = len(names) - len(created)
-        self.report({"INFO"}, f"Added {len(created)} joint markers ({kept} existed already)")
+        self.report(
+            {"INFO"}, f"Added {len(created)} {species} joint markers ({kept} existed already)"
+        )
         return {"FINISHED"}
 
 

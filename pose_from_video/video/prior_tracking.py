@@ -24,7 +24,7 @@ from ...core.solve.config import SolverConfig
 from ...core.tracking.frames import read_frames
 from ...core.tracking.tracker import TrackResult, track_frames
 from ..jobs import JobOperator, Progress, scaled
-from . import bridge, kb, properties
+from . import bridge, kb, marker_sets, properties
 from .markers import clip_from_context, poll_clip_with_markers
 
 
@@ -60,6 +60,13 @@ class PriorTrackRequest:
 def prior_track_request(context: bpy.types.Context, clip: bpy.types.MovieClip) -> PriorTrackRequest:
     """The request to track ``clip`` from the scene's current frame; InputError if a joint has
     no enabled marker there or the clip has no readable file."""
+    marker_set = marker_sets.clip_marker_set(clip)
+    if marker_set != marker_sets.HUMAN:
+        raise InputError(
+            f"expected human joint markers for the pose-prior tracker (its prior is the human "
+            f"knowledge base), got {marker_set} markers on clip {clip.name!r}: track them with "
+            "Blender's tracker"
+        )
     start = bridge.clip_frame_index(clip, context.scene.frame_current)
     n = int(clip.frame_duration)
     if not 0 <= start < n - 1:

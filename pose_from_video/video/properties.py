@@ -1,18 +1,23 @@
 """Scene settings of Pose from Video (``scene.pose_from_video``) and their one conversion to the
 frozen config core takes (``solver_config_from_settings``)."""
 
+from pathlib import Path
+
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from ...core.body.canonical import CANONICAL_JOINTS
-from ...core.knowledge.features import load_feature_sets
 from ...core.solve.config import SolverConfig, load_solver_config
 from .. import preferences
+from . import marker_sets
 
 MARKER_SETS = (
-    ("F5", "Head, Hands, Feet", "The five feature joints of the seed's video solver"),
+    (
+        "F5",
+        "Head, Hands, Feet",
+        "The five feature joints of the seed's video solver (a quadruped: head and paws)",
+    ),
     ("F14", "14 Joints", "Head, neck, shoulders, elbows, wrists, hips, knees, ankles"),
-    ("ALL", "All 19 Joints", "Every canonical joint"),
+    ("ALL", "All Joints", "Every canonical joint (a quadruped: every marker of its set)"),
 )
 
 
@@ -25,13 +30,6 @@ TRACKING_METHODS = [
         "from a frame with every marker placed, re-acquires lost joints",
     ),
 ]
-
-
-def marker_joints(marker_set: str) -> tuple[str, ...]:
-    """Canonical joint names of a marker set."""
-    if marker_set == "ALL":
-        return CANONICAL_JOINTS
-    return load_feature_sets()[marker_set]
 
 
 class PoseFromVideoSettings(bpy.types.PropertyGroup):
@@ -55,6 +53,24 @@ class PoseFromVideoSettings(bpy.types.PropertyGroup):
         description="Which joints get markers",
         items=MARKER_SETS,
         default="F5",
+    )
+    species: EnumProperty(
+        name="Species",
+        description=(
+            "Whose joints Add Joint Markers places and which knowledge base Reconstruct "
+            "builds (a knowledge-base folder, if set, decides instead)"
+        ),
+        items=marker_sets.SPECIES_ITEMS,
+        default=marker_sets.HUMAN,
+    )
+    kb_path: StringProperty(
+        name="Knowledge Base",
+        description=(
+            "A saved knowledge-base folder (python -m core kb build), human or quadruped: its "
+            "species decides the markers. Empty: built from the add-on's MoCap libraries"
+        ),
+        subtype="DIR_PATH",
+        default="",
     )
     pattern_size: IntProperty(
         name="Pattern Size",
@@ -86,6 +102,19 @@ class PoseFromVideoSettings(bpy.types.PropertyGroup):
         description="Name of the last reconstructed armature",
         default="",
     )
+
+
+def kb_folder_of(settings: PoseFromVideoSettings) -> Path | None:
+    """The scene's saved knowledge-base folder (absolute), or None when unset."""
+    text = settings.kb_path.strip()
+    return Path(bpy.path.abspath(text)) if text else None
+
+
+def active_marker_set(settings: PoseFromVideoSettings) -> str:
+    """The marker set new markers get: the knowledge-base folder's species if one is set,
+    else the scene's species; InputError if the folder is no knowledge base."""
+    folder = kb_folder_of(settings)
+    return marker_sets.kb_marker_set(folder) if folder else settings.species
 
 
 def solver_config_from_settings(settings: PoseFromVideoSettings) -> SolverConfig:
