@@ -103,3 +103,42 @@ def world_positions(
     world = turned + root[:, None, :]
     shift = np.array([*world[0, root_index, :2], np.min(world[:, np.asarray(paw_index), 2])])
     return world - shift
+
+
+def with_virtual_2d(points: np.ndarray, names, marker_set) -> tuple[np.ndarray, tuple[str, ...]]:
+    """2D tracks with the marker set's virtual markers added where their parts are tracked.
+
+    A virtual marker (the horse's forehead, the mean of the two facial-crest markers) is a
+    fixed mix of others, and orthographic projection keeps such mixes, so its 2D track is the
+    same mix of its parts' tracks.
+
+    Parameters
+    ----------
+    points : (M, n, 2) tracks of markers ``names``, NaN where missing.
+    names : the n marker names.
+    marker_set : the MarkerSet.
+
+    Returns
+    -------
+    (M, n + v, 2) points and their names: ``names`` then each virtual marker not among them
+    whose parts all are (NaN where a part is).
+    """
+    from .markers import mapped_positions
+
+    names = tuple(names)
+    p = np.asarray(points, dtype=np.float64)
+    extra = [
+        m
+        for m, spec in marker_set.virtual.items()
+        if m not in names and set(_parts(spec)) <= set(names)
+    ]
+    if not extra:
+        return p, names
+    padded = np.concatenate([p, np.zeros(p.shape[:2] + (1,))], axis=-1)  # (M, n, 3)
+    specs = {m: marker_set.virtual[m] for m in extra}
+    virtual = mapped_positions(padded, names, specs, extra, marker_set.name)[..., :2]
+    return np.concatenate([p, virtual], axis=1), names + tuple(extra)
+
+
+def _parts(spec) -> list[str]:
+    return [spec] if isinstance(spec, str) else list(spec.get("between", spec.get("mean", [])))

@@ -166,7 +166,7 @@ def image_kb_settings() -> KBSettings:
 
 def image_kb(context: bpy.types.Context) -> KnowledgeBase:
     """The add-on's knowledge base with the image feature sets (built once, then cached)."""
-    dirs, _, _ = kb.kb_location(context)
+    dirs = kb.library_dirs(context)  # its own feature sets: never a scene's saved folder
     settings = image_kb_settings()
     cache = preferences.kb_cache_dir(preferences.get(context))
     return kb.knowledge_base(dirs, kb.kb_folder(cache, dirs, settings), settings)

@@ -2,10 +2,15 @@
 
 A knowledge base is built from the MoCap library folders of the add-on's preferences into a
 subfolder of the preference's cache folder named from a hash of the library paths and the
-build settings, so each library gets its own cache. ``core.knowledge.knowledge_base.load_or_build``
-rebuilds it when a file changed and writes it atomically (a temp folder renamed into place), so
-a cancelled build leaves no half-written cache. Loaded knowledge bases stay in memory per
-folder: repeated reconstructs do not reload them.
+build settings, so each library gets its own cache. A quadruped's (the scene's species, seed
+ch. 8) is built by ``core.quadruped.knowledge_base.load_or_build`` from each library folder's
+``quadruped/`` subfolder (the folder itself if it has none) into ``quadruped_<set>_<hash>``. A
+saved knowledge-base folder set on the scene (``scene.pose_from_video.kb_path``, human or
+quadruped, from ``python -m core kb build``) is used as it is instead, never rebuilt.
+``core.knowledge.knowledge_base.load_or_build`` rebuilds a cache when a file changed and writes
+it atomically (a temp folder renamed into place), so a cancelled build leaves no half-written
+cache. Loaded knowledge bases stay in memory per folder: repeated reconstructs do not reload
+them.
 """
 
 import hashlib
@@ -24,10 +29,17 @@ from ...core.knowledge.knowledge_base import (
     load_knowledge_base,
     load_or_build,
 )
+from ...core.quadruped.knowledge_base import (
+    QuadrupedKB,
+    QuadrupedKBSettings,
+    load_quadruped_kb,
+)
+from ...core.quadruped.knowledge_base import load_or_build as load_or_build_quadruped
 from .. import preferences
 from ..jobs import JobOperator, Progress
+from . import marker_sets, properties
 
-_LOADED: dict[Path, KnowledgeBase] = {}
+_LOADED: dict[Path, KnowledgeBase | QuadrupedKB] = {}
 _STATUS: dict[Path, dict] = {}
 _LOCK = threading.Lock()
 
@@ -44,9 +56,8 @@ def kb_settings(tracked=()) -> KBSettings:
     return settings
 
 
-def kb_location(context: bpy.types.Context, tracked=()) -> tuple[list[Path], Path, KBSettings]:
-    """(MoCap folders, cache subfolder, settings) from the preferences for a clip tracking the
-    ``tracked`` joints (:func:`kb_settings`); InputError if unset."""
+def library_dirs(context: bpy.types.Context) -> list[Path]:
+    """The MoCap library folders of the add-on's preferences; InputError if unset."""
     prefs = preferences.get(context)
     if prefs is None:
         raise InputError(
@@ -59,11 +70,90 @@ def kb_location(context: bpy.types.Context, tracked=()) -> tuple[list[Path], Pat
             "expected a MoCap library folder in the add-on's preferences, got none "
             "(Preferences > Add-ons > Pose from Video > MoCap Libraries)"
         )
+    return dirs
+
+
+def kb_location(context: bpy.types.Context, tracked=()) -> tuple[list[Path], Path, KBSettings]:
+    """(MoCap folders, cache subfolder, settings) from the preferences for a clip tracking the
+    ``tracked`` joints (:func:`kb_settings`); InputError if unset. With a saved human
+    knowledge-base folder on the scene: (None, that folder, None)."""
+    folder = _scene_kb(context, marker_sets.HUMAN)
+    if folder is not None:
+        return None, folder, None
+    dirs = library_dirs(context)
     settings = kb_settings(tracked)
-    return dirs, kb_folder(preferences.kb_cache_dir(prefs), dirs, settings), settings
+    cache = preferences.kb_cache_dir(preferences.get(context))
+    return dirs, kb_folder(cache, dirs, settings), settings
 
 
-def kb_folder(cache_dir: Path, mocap_dirs: list[Path], settings: KBSettings) -> Path:
+def _scene_kb(context: bpy.types.Context, marker_set: str) -> Path | None:
+    """The scene's saved knowledge-base folder, checked to be of ``marker_set``; None if unset."""
+    settings = getattr(context.scene, "pose_from_video", None)
+    folder = properties.kb_folder_of(settings) if settings is not None else None
+    if folder is None:
+        return None
+    found = marker_sets.kb_marker_set(folder)
+    if found != marker_set:
+        raise InputError(
+            f"expected a {marker_set} knowledge base, got the {found} knowledge base {folder} "
+            "(the scene's Knowledge Base folder)"
+        )
+    return folder
+
+
+def quadruped_library(mocap_dirs: list[Path]) -> list[Path]:
+    """The quadruped folders of MoCap libraries: each one's ``quadruped/`` if it has one."""
+    return [d / "quadruped" if (d / "quadruped").is_dir() else d for d in mocap_dirs]
+
+
+def quadruped_kb_location(
+    context: bpy.types.Context, marker_set: str
+) -> tuple[list[Path] | None, Path, QuadrupedKBSettings | None]:
+    """(quadruped folders, cache subfolder, settings) of ``marker_set``'s knowledge base: the
+    scene's saved folder (None, folder, None), else built from the preferences' libraries
+    (``quadruped_library``); InputError if neither is set."""
+    folder = _scene_kb(context, marker_set)
+    if folder is not None:
+        return None, folder, None
+    library = quadruped_library(library_dirs(context))
+    settings = QuadrupedKBSettings(marker_set=marker_set)
+    cache = kb_folder(preferences.kb_cache_dir(preferences.get(context)), library, settings)
+    return library, cache.with_name(f"quadruped_{marker_set}_{cache.name[3:]}"), settings
+
+
+def location_for(context: bpy.types.Context, marker_set: str, tracked=()):
+    """The knowledge-base location of ``marker_set`` (``kb_location`` for humans)."""
+    if marker_sets.is_quadruped(marker_set):
+        return quadruped_kb_location(context, marker_set)
+    return kb_location(context, tracked)
+
+
+def quadruped_knowledge_base(
+    dirs: list[Path] | None,
+    folder: Path,
+    settings: QuadrupedKBSettings | None,
+    refresh: bool = False,
+) -> QuadrupedKB:
+    """The quadruped knowledge base of ``folder``: from memory, else loaded (``dirs`` None) or
+    loaded-or-built by core. Thread-safe."""
+    with _LOCK:
+        if not refresh and folder in _LOADED:
+            return _LOADED[folder]
+        if dirs is None:
+            kb, built = load_quadruped_kb(folder), False
+        else:
+            kb, built = load_or_build_quadruped(dirs, folder, settings)
+        _LOADED[folder] = kb
+        _STATUS[folder] = {
+            "n_poses": int(kb.n_poses),
+            "n_clips": len(kb.clips),
+            "built": bool(built),
+            "skipped": [list(s) for s in kb.meta.get("skipped", [])],
+        }
+        return kb
+
+
+def kb_folder(cache_dir: Path, mocap_dirs: list[Path], settings) -> Path:
     """The cache subfolder of a library and its settings: ``kb_<hash>`` in ``cache_dir``."""
     key = {
         "mocap": sorted(str(Path(d).resolve()) for d in mocap_dirs),
@@ -107,11 +197,13 @@ def knowledge_base(
 
 
 def status(context: bpy.types.Context) -> str:
-    """One line for the panel: the knowledge base's state for the current preferences."""
+    """One line for the panel: the state of the knowledge base of the scene's species (or its
+    saved folder)."""
     try:
-        _, folder, _ = kb_location(context)
-    except InputError:
-        return "No MoCap library set in the preferences"
+        marker_set = properties.active_marker_set(context.scene.pose_from_video)
+        _, folder, _ = location_for(context, marker_set)
+    except InputError as e:
+        return str(e) if "preferences" not in str(e) else "No MoCap library set in the preferences"
     info = _STATUS.get(folder)
     if info is not None:
         return f"{info['n_poses']} poses, {info['n_clips']} clips, {len(info['skipped'])} skipped"
@@ -121,9 +213,13 @@ def status(context: bpy.types.Context) -> str:
 
 
 def is_available(context: bpy.types.Context) -> bool:
-    """Whether a knowledge base can be had: in memory, or a library is set to build one from."""
+    """Whether a knowledge base can be had: a saved folder on the scene, or a library in the
+    preferences to build one from."""
+    settings = getattr(context.scene, "pose_from_video", None)
+    if settings is not None and properties.kb_folder_of(settings) is not None:
+        return True
     try:
-        kb_location(context)
+        library_dirs(context)
     except InputError:
         return False
     return True
@@ -151,8 +247,11 @@ class POSE_FROM_VIDEO_OT_build_kb(JobOperator, bpy.types.Operator):
         return True
 
     def prepare(self, context: bpy.types.Context):
-        dirs, folder, settings = kb_location(context)
+        marker_set = properties.active_marker_set(context.scene.pose_from_video)
+        dirs, folder, settings = location_for(context, marker_set)
         self._folder = folder
+        if marker_sets.is_quadruped(marker_set):
+            return lambda progress: quadruped_knowledge_base(dirs, folder, settings, refresh=True)
 
         def work(progress: Progress | None):
             return knowledge_base(dirs, folder, settings, progress=progress, refresh=True)

@@ -26,8 +26,13 @@ from ...core.quadruped.markers import MarkerSet, load_marker_set
 CLIP_PROP = "pose_from_video_marker_set"
 
 SPECIES_ITEMS = [
-    (name, name.capitalize(), "The 19 canonical joints of a person" if name == HUMAN else
-     f"The {name} markers of presets/quadruped/{name}.toml")
+    (
+        name,
+        name.capitalize(),
+        "The 19 canonical joints of a person"
+        if name == HUMAN
+        else f"The {name} markers of presets/quadruped/{name}.toml",
+    )
     for name in marker_set_names()
 ]
 
@@ -116,7 +121,9 @@ def layout_px(marker_set: str, names, image_size: tuple[int, int]) -> np.ndarray
         raise InputError(f"{ms.path or ms.name}: expected a [layout] entry for {missing}")
     xy = np.array([ms.layout[n] for n in ms.physical if n in ms.layout])
     width, height = image_size
-    scale = min(0.5 * width / max(np.ptp(xy[:, 0]), 1e-9), 0.6 * height / max(np.ptp(xy[:, 1]), 1e-9))
+    scale = min(
+        0.5 * width / max(np.ptp(xy[:, 0]), 1e-9), 0.6 * height / max(np.ptp(xy[:, 1]), 1e-9)
+    )
     centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
     p = np.array([ms.layout[n] for n in names], dtype=np.float64).reshape(-1, 2)
     return np.column_stack(

@@ -15,8 +15,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ...core.errors import InputError
 from ..retarget import bridge as retarget_bridge
-from . import bridge
-from . import marker_sets
+from . import bridge, marker_sets
 from .properties import TRACKING_METHODS, active_marker_set
 
 

@@ -4,8 +4,9 @@ active result and the knowledge base)."""
 
 import bpy
 
+from ...core.errors import InputError
 from .. import armature
-from . import bridge, kb
+from . import bridge, kb, marker_sets, properties
 from .markers import clip_from_context
 
 
@@ -27,6 +28,9 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         settings = context.scene.pose_from_video
 
         col = layout.column(align=True)
+        col.prop(settings, "species", text="")
+        col.prop(settings, "kb_path", text="")
+        col.label(text=_species_line(clip, settings), icon="INFO")
         col.prop(settings, "marker_set", text="")
         col.operator("pose_from_video.add_markers", icon="TRACKER")
         sizes = layout.column(align=True)
@@ -72,6 +76,16 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         col = layout.column(align=True)
         col.operator("pose_from_video.reconstruct", icon="ARMATURE_DATA")
         col.operator("pose_from_video.build_kb", icon="FILE_REFRESH")
+
+
+def _species_line(clip: bpy.types.MovieClip, settings) -> str:
+    """Whose markers the clip has and which species the knowledge base is."""
+    try:
+        kb_set = properties.active_marker_set(settings)
+    except InputError:
+        kb_set = "?"
+    clip_set = marker_sets.clip_marker_set(clip) if bridge.joint_tracks(clip) else "none"
+    return f"Clip markers: {clip_set}, knowledge base: {kb_set}"
 
 
 def active_result(context: bpy.types.Context) -> bpy.types.Object | None:
@@ -126,6 +140,9 @@ class POSE_FROM_VIDEO_PT_knowledge_base(bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
+        settings = context.scene.pose_from_video
+        layout.prop(settings, "species")
+        layout.prop(settings, "kb_path")
         layout.label(text=kb.status(context))
         layout.operator("pose_from_video.build_kb", icon="FILE_REFRESH")
 

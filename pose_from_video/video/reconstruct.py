@@ -22,8 +22,9 @@ from ...core.solve.result import SolveResult
 from ...core.solve.video import solve_motion
 from .. import armature, preferences
 from ..jobs import JobOperator, Progress, scaled
-from . import bridge, kb, properties
+from . import bridge, kb, marker_sets, properties
 from .markers import clip_from_context
+from .quadruped_reconstruct import quadruped_request
 
 
 @dataclass
@@ -48,6 +49,14 @@ class SolveRequest:
     @property
     def time_mapped(self) -> bool:
         return abs(self.tracks.fps - self.scene_fps) > 1e-6
+
+    def report(self, obj: bpy.types.Object) -> str:
+        """The one line *Reconstruct Motion* reports for the new armature."""
+        summary = armature.result_summary(obj)
+        return (
+            f"'{obj.name}': {summary['frames']} frames, preset {summary['preset']}, "
+            f"mean residual {summary['mean_residual_px']:.1f} px"
+        )
 
     def create(self, context: bpy.types.Context, result: SolveResult) -> bpy.types.Object:
         """The new result armature (time-mapped onto scene frames if the frame rates differ)."""
@@ -86,11 +95,23 @@ def source_clip(obj: bpy.types.Object) -> bpy.types.MovieClip | None:
     return bpy.data.movieclips.get(armature.result_summary(obj).get("clip", ""))
 
 
-def solve_request(
-    context: bpy.types.Context, clip: bpy.types.MovieClip, preset: str | None = None
-) -> SolveRequest:
-    """The request to solve ``clip``'s canonical tracks with the scene settings (and ``preset``
-    instead of the scene's, if given); InputError if anything is missing."""
+def solve_request(context: bpy.types.Context, clip: bpy.types.MovieClip, preset: str | None = None):
+    """The request to solve ``clip``'s tracks with the scene settings (and ``preset`` instead
+    of the scene's, if given): a SolveRequest for human joints, a QuadrupedSolveRequest for a
+    quadruped's markers. InputError if anything is missing or the clip's markers are not of
+    the knowledge base's species (the scene's Knowledge Base folder, else its Species)."""
+    marker_set = marker_sets.clip_marker_set(clip)
+    kb_set = properties.active_marker_set(context.scene.pose_from_video)
+    if marker_set != kb_set:
+        folder = properties.kb_folder_of(context.scene.pose_from_video)
+        which = f"the {kb_set} knowledge base {folder}" if folder else f"species {kb_set!r}"
+        raise InputError(
+            f"expected {kb_set} joint markers on clip {clip.name!r} for {which}, got "
+            f"{marker_set} tracks {list(bridge.joint_tracks(clip))[:5]} (choose a {marker_set} "
+            "knowledge base or species, or track the clip again)"
+        )
+    if marker_sets.is_quadruped(marker_set):
+        return quadruped_request(context, clip, marker_set)
     joints = tuple(bridge.joint_tracks(clip))
     if not joints:
         canonical = list(CANONICAL_JOINTS)
@@ -132,17 +153,12 @@ class _SolveOperator(JobOperator):
         obj = request.create(context, result)
         context.scene.pose_from_video.result_name = obj.name
         make_active(context, obj)
-        summary = armature.result_summary(obj)
-        self.report(
-            {"INFO"},
-            f"'{obj.name}': {summary['frames']} frames, preset {summary['preset']}, "
-            f"mean residual {summary['mean_residual_px']:.1f} px",
-        )
-        if request.time_mapped:
+        self.report({"INFO"}, request.report(obj))
+        if getattr(request, "time_mapped", False):
             self.report(
                 {"INFO"},
                 f"Clip at {request.tracks.fps:g} fps, scene at {request.scene_fps:g} fps: keys "
-                f"placed every {summary['frame_step']:g} scene frames",
+                f"placed every {armature.result_summary(obj)['frame_step']:g} scene frames",
             )
         return {"FINISHED"}
 

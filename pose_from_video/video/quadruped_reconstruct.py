@@ -1,0 +1,131 @@
+"""*Reconstruct Motion* on a clip of quadruped markers (seed ch. 8): a new marker armature.
+
+``QuadrupedSolveRequest`` is what the job needs, read from Blender on the main thread: the clip's
+tracks (a quadruped marker set's), the knowledge base's location and the frames. Its ``run``
+touches core only: the quadruped knowledge base (from memory, a saved folder or built from the
+libraries), then ``core.quadruped.reconstruction.solve_quadruped``. ``create`` turns the solve
+into world poses (``core.quadruped.placement``) and a new armature with a new baked action
+(``pose_from_video/quadruped/armature.py``'s ``create_marker_armature``), linked to the clip
+with its projected markers (the Clip Editor overlay) and per-frame residuals (*Next Large
+Residual*).
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ...core.errors import InputError
+from ...core.formats.tracks import Tracks
+from ...core.quadruped import placement
+from ...core.quadruped.knowledge_base import QuadrupedKB, QuadrupedKBSettings
+from ...core.quadruped.markers import MarkerSet
+from ...core.quadruped.reconstruction import QuadrupedSolveResult, solve_quadruped
+from ..jobs import Progress
+from ..quadruped.armature import MARKERS_KEY, create_marker_armature
+from . import bridge, kb, marker_sets
+
+
+@dataclass
+class QuadrupedSolveRequest:
+    """What a quadruped solve needs; ``run`` touches core only."""
+
+    tracks: Tracks
+    marker_set: MarkerSet
+    kb_location: tuple[list[Path] | None, Path, QuadrupedKBSettings | None]
+    clip_name: str
+    frame_start: float  # scene frame of the tracks' frame 0
+    scene_fps: float
+
+    def _points(self) -> tuple[np.ndarray, tuple[str, ...]]:
+        """The tracks (right, up) with the marker set's virtual markers (the horse's forehead)."""
+        return placement.with_virtual_2d(
+            self.tracks.image_up(), self.tracks.joint_names, self.marker_set
+        )
+
+    def run(self, progress: Progress | None = None) -> tuple[QuadrupedKB, QuadrupedSolveResult]:
+        dirs, folder, settings = self.kb_location
+        if progress is not None:
+            progress(0.0, "knowledge base")
+        knowledge = kb.quadruped_knowledge_base(dirs, folder, settings)
+        if progress is not None:
+            progress(0.2, "solving")
+        points, names = self._points()
+        return knowledge, solve_quadruped(knowledge, points, names, fps=self.tracks.fps)
+
+    def create(self, context: bpy.types.Context, value) -> bpy.types.Object:
+        """The new armature of a solve, linked to the clip with its projection and residuals."""
+        knowledge, result = value
+        ms = knowledge.marker_set
+        points, names = self._points()
+        features = next(iter(knowledge.feature_joints.values()))
+        feat = points[:, [names.index(m) for m in features]]
+        fidx = ms.index(features)
+        world = placement.world_positions(
+            result, feat, fidx, ms.markers.index(ms.root), ms.index(ms.paws)
+        )
+        image = placement.image_points(result, feat, fidx)
+        tracked = ms.index(names)
+        residual = placement.residuals(image[:, tracked], points)
+        step = self.scene_fps / self.tracks.fps
+        frames = self.frame_start + step * np.arange(len(world))
+        meta = {
+            "clip": self.clip_name,
+            "clip_fps": float(self.tracks.fps),
+            "scene_fps": float(self.scene_fps),
+            "knowledge_base": str(knowledge.meta.get("folder", "")),
+            "kb_poses": int(knowledge.n_poses),
+            "markers": list(self.tracks.joint_names),
+            "view_azimuth_deg": float(np.median(result.azimuth)),
+            "view_elevation_deg": float(np.median(result.elevation)),
+            "frames_solved": int(result.solved.sum()),
+            "mean_residual_px": float(np.nanmean(residual)),
+        }
+        obj = create_marker_armature(context, f"PoseFromVideo_{ms.name}", ms, world, frames, meta)
+        clip = bpy.data.movieclips.get(self.clip_name)
+        if clip is not None:
+            bridge.link_result(obj, clip)
+        height = self.tracks.image_size[1]
+        bridge.store_projection(
+            obj, np.stack([image[..., 0], height - image[..., 1]], axis=-1), ms.markers
+        )
+        obj[bridge.RESIDUAL_PROP] = np.nan_to_num(residual, nan=0.0).tolist()
+        return obj
+
+    def report(self, obj: bpy.types.Object) -> str:
+        """The one line *Reconstruct Motion* reports for the new armature."""
+        meta = obj[MARKERS_KEY]["meta"]
+        return (
+            f"'{obj.name}': {len(self.tracks.points)} frames of {self.marker_set.name} markers, "
+            f"knowledge base of {meta.get('kb_poses', '?')} poses, mean residual "
+            f"{meta.get('mean_residual_px', float('nan')):.1f} px"
+        )
+
+
+def quadruped_request(
+    context: bpy.types.Context, clip: bpy.types.MovieClip, marker_set: str
+) -> QuadrupedSolveRequest:
+    """The request to solve ``clip``'s ``marker_set`` tracks; InputError when the knowledge base
+    is of another species or the tracks lack the knowledge base's feature markers."""
+    from .. import armature
+
+    ms = marker_sets.quadruped(marker_set)
+    location = kb.quadruped_kb_location(context, marker_set)
+    tracks = bridge.tracks_from_clip(clip)
+    names = placement.with_virtual_2d(tracks.image_up()[:1], tracks.joint_names, ms)[1]
+    wanted = ms.features["F5"]
+    missing = [m for m in wanted if m not in names]
+    if missing:
+        raise InputError(
+            f"expected tracks of the {marker_set} feature set F5 {list(wanted)} on clip "
+            f"{clip.name!r}, got markers {list(tracks.joint_names)}: missing {missing}"
+        )
+    return QuadrupedSolveRequest(
+        tracks=tracks,
+        marker_set=ms,
+        kb_location=location,
+        clip_name=clip.name,
+        frame_start=float(clip.frame_start),
+        scene_fps=armature.fps_from_scene(context.scene),
+    )
