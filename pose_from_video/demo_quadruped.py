@@ -212,12 +212,17 @@ def _view_azimuth(positions: np.ndarray, marker_set: MarkerSet, settings) -> flo
 
 def _camera(scene, positions: np.ndarray, marker_set: MarkerSet, settings, made: list):
     """An orthographic camera at the settings' view, framing every marker with a margin."""
+    az = _view_azimuth(positions, marker_set, settings)
+    return _fixed_camera(scene, positions, az, settings.elevation_deg, settings, made)
+
+
+def _fixed_camera(scene, positions: np.ndarray, az: float, el: float, settings, made: list):
+    """An orthographic camera at world azimuth ``az`` and elevation ``el`` (degrees), framing
+    every point of ``positions`` (..., 3) with a margin."""
     from mathutils import Matrix
 
     from ..core.body.projection import camera_axes, view_direction
 
-    az = _view_azimuth(positions, marker_set, settings)
-    el = settings.elevation_deg
     right, up = camera_axes(az, el)
     look = view_direction(az, el)
     flat = positions.reshape(-1, 3)
@@ -265,3 +270,58 @@ def _render(scene, folder: Path, positions, marker_set: MarkerSet, objects, came
         scene.render.filepath = str(folder / f"frame_{t + 1:04d}.png")
         bpy.ops.render.render(write_still=True, scene=scene.name)
     return out
+
+
+def render_armature_png(
+    path: str | os.PathLike,
+    armatures,
+    frame: float,
+    size: tuple[int, int] = (640, 360),
+    azimuth_deg: float = -60.0,
+    elevation_deg: float = 15.0,
+) -> Path:
+    """Render armatures' evaluated poses at scene ``frame`` as capsules (one per bone that
+    deforms, or every bone of an armature without deforming ones) with Workbench into
+    ``path``: Workbench draws no bones, so each bone becomes a capsule from its head to its
+    tail. ``armatures``: (object, RGB) pairs. A new scene, removed afterwards.
+
+    The camera looks from ``azimuth_deg`` about the vertical (the convention of
+    ``core.body.projection``) and ``elevation_deg`` above the horizon, framing every bone.
+    """
+    from .retarget.bridge import evaluated_heads_tails
+
+    segments = []
+    for obj, colour in armatures:
+        heads, tails = evaluated_heads_tails(obj, [frame])
+        world = np.asarray(obj.matrix_world, dtype=np.float64)
+        heads, tails = (x[0] @ world[:3, :3].T + world[:3, 3] for x in (heads, tails))
+        bones = obj.data.bones
+        deform = np.array([b.use_deform for b in bones])
+        keep = deform if deform.any() else np.ones(len(bones), dtype=bool)
+        segments += [(h, t, colour) for h, t, k in zip(heads, tails, keep, strict=True) if k]
+    scene = bpy.data.scenes.new(f"{_NAME}_rig")
+    made: list = []
+    try:
+        made.append(demo_render._setup_scene(scene, size))
+        scene.display.shading.light = "STUDIO"
+        scene.world.color = (0.2, 0.22, 0.25)
+        points = np.array([p for h, t, _ in segments for p in (h, t)])
+        for i, (head, tail, colour) in enumerate(segments):
+            length = float(np.linalg.norm(tail - head))
+            radius = float(np.clip(0.12 * length, 0.005, 0.02))
+            stick = demo_render._stick(scene, f"rig_{i}", radius, made, colour)
+            demo_render._place_stick(stick, head, tail)
+            ball = demo_render._sphere(scene, f"rig_joint_{i}", colour, 1.2 * radius, made)
+            ball.show_in_front = False
+            ball.location = tuple(head)
+        settings = QuadrupedRenderSettings(
+            size=size, azimuth_deg=azimuth_deg, elevation_deg=elevation_deg
+        )
+        _fixed_camera(scene, points, azimuth_deg, elevation_deg, settings, made)
+        scene.render.filepath = str(path)
+        bpy.ops.render.render(write_still=True, scene=scene.name)
+    finally:
+        for block in made:
+            demo_render._collection_of(block).remove(block)
+        bpy.data.scenes.remove(scene)
+    return Path(path)
