@@ -4,8 +4,9 @@
 removed) and, per frame, the voted view (azimuth, elevation) and the scale (image units per
 metre) of a scaled orthographic camera. Its control term compares the projected feature markers
 with the tracked ones after centring both, so the image translation is the one that puts the
-projected features' centroid on the tracked features' centroid (``image_offsets``; frames
-without every feature marker take it interpolated from the frames around them).
+projected features' centroid on the tracked features' centroid (``image_offsets``; a frame
+with some feature markers lost takes the mean offset of the others, one with none the offset
+interpolated from the frames around it).
 
 World poses (``world_positions``): a pose seen from azimuth a looks like the pose turned by -a
 about the vertical seen from azimuth 0 (``reconstruction.aligned_neighbours``), so every frame
@@ -41,7 +42,7 @@ def projected_up(result: QuadrupedSolveResult) -> np.ndarray:
 def image_offsets(
     result: QuadrupedSolveResult, feature_up: np.ndarray, feature_index: np.ndarray
 ) -> np.ndarray:
-    """(M, 2) the image translation of each frame: tracked minus projected feature centroid.
+    """(M, 2) the image translation of each frame: tracked minus projected features, averaged.
 
     Parameters
     ----------
@@ -51,14 +52,18 @@ def image_offsets(
     """
     feat = _checked(result, feature_up)
     proj = projected_up(result)[:, np.asarray(feature_index)]
-    complete = np.isfinite(feat).all(axis=(1, 2))
-    if not complete.any():
+    if not np.isfinite(feat).all(axis=(1, 2)).any():
         raise InputError("expected a frame with every feature marker tracked, got none")
+    # A frame with some features lost: the mean over the ones tracked (exact for an exact fit,
+    # where an interpolation from other frames would miss the legs' motion).
+    seen = np.isfinite(feat).all(axis=2)  # (M, F)
+    some = seen.any(axis=1)
+    diff = np.where(seen[..., None], feat - proj, 0.0).sum(axis=1)
     out = np.full((len(feat), 2), np.nan)
-    out[complete] = feat[complete].mean(axis=1) - proj[complete].mean(axis=1)
+    out[some] = diff[some] / seen[some].sum(axis=1)[:, None]
     frames = np.arange(len(feat))
     for d in range(2):
-        out[:, d] = np.interp(frames, frames[complete], out[complete, d])
+        out[:, d] = np.interp(frames, frames[some], out[some, d])
     return out
 
 
