@@ -100,9 +100,15 @@ def kb_marker_set(folder: str | Path) -> str:
         raise InputError(f"{path}: expected a readable JSON file, got {e}") from None
     if not isinstance(meta, dict):
         raise InputError(f"{path}: expected a JSON object, got {type(meta).__name__}")
-    if meta.get("format") == QUADRUPED_KB_FORMAT:
-        return Path(str(meta.get("marker_set", ""))).stem or "dog"
-    return HUMAN
+    if meta.get("format") != QUADRUPED_KB_FORMAT:
+        return HUMAN
+    species = meta.get("species") or Path(str(meta.get("marker_set", ""))).stem
+    if species not in marker_set_names():
+        raise InputError(
+            f"{path}: expected the species of a quadruped knowledge base, one of "
+            f"{list(marker_set_names())[1:]}, got {species!r}"
+        )
+    return species
 
 
 def track_colour(marker_set: str, name: str) -> tuple[float, float, float] | None:

@@ -164,6 +164,14 @@ class POSE_FROM_VIDEO_OT_track(bpy.types.Operator):
             self.method = context.scene.pose_from_video.tracking_method
         if self.method != "PRIOR":
             return None
+        marker_set = marker_sets.clip_marker_set(clip_from_context(context))
+        if marker_set != marker_sets.HUMAN:
+            self.report(
+                {"ERROR"},
+                f"The pose-prior tracker is for human joint markers only (its prior is the human "
+                f"knowledge base), got {marker_set} markers: use Blender's tracker",
+            )
+            return {"CANCELLED"}
         backwards = self.backwards
         if not self.properties.is_property_set("backwards"):
             backwards = context.scene.pose_from_video.track_backwards
