@@ -44,7 +44,11 @@ def _new_objects(before: dict) -> list:
     ]
 
 
-def test_add_joint_markers_takes_the_species_from_the_knowledge_base(tmp_path, settings, dog_kb):
+def test_add_joint_markers_takes_the_species_from_the_knowledge_base(
+    tmp_path,
+    settings,
+    dog_kb,  # noqa: F811 (fixture)
+):
     import bpy
 
     from core.quadruped.markers import load_marker_set
@@ -129,7 +133,11 @@ def test_the_pose_prior_tracker_is_human_only(tmp_path, settings):
         bpy.ops.pose_from_video.track_prior()
 
 
-def test_reconstruct_a_dog_clip_makes_a_new_marker_armature(tmp_path, settings, dog_kb):
+def test_reconstruct_a_dog_clip_makes_a_new_marker_armature(
+    tmp_path,
+    settings,
+    dog_kb,  # noqa: F811 (fixture)
+):
     import bpy
 
     from core.quadruped.evaluation import per_frame_error_cm
@@ -179,7 +187,10 @@ def test_reconstruct_a_dog_clip_makes_a_new_marker_armature(tmp_path, settings, 
 
 
 def test_reconstruct_refuses_the_wrong_species_and_too_few_markers(
-    tmp_path, settings, dog_kb, kb_cache
+    tmp_path,
+    settings,
+    dog_kb,  # noqa: F811 (fixture)
+    kb_cache,  # noqa: F811 (fixture)
 ):
     import bpy
 
