@@ -33,6 +33,7 @@ from ..core.quadruped.normalisation import headings
 from ..core.quadruped.readers import read_quadruped
 from . import demo_render
 from .paths import shared_data_dir
+from .video import bridge
 
 DEFAULT_CLIP = shared_data_dir() / "quadruped" / "mann_dog_bvh" / "D1_007_KAN01_001.bvh"
 BODY_COLOUR = (0.07, 0.07, 0.08)
@@ -43,6 +44,15 @@ _RADII = {"sacrum": 0.085, "neck": 0.055, "head": 0.04, "tail": 0.018}
 _LIMB_RADIUS = 0.022
 _UPPER_LIMB_RADIUS = 0.035
 _NAME = "pose_from_video_render"
+# The colour channels a tracker of each sphere is best set to look at: its own colour, where the
+# other spheres nearby are dark (the preset's colours of the head and paws).
+TRACKING_CHANNELS = {
+    "head": "RGB",
+    "left_front_paw": "R",
+    "right_front_paw": "G",
+    "left_hind_paw": "B",
+    "right_hind_paw": "R",
+}
 
 
 @dataclass(frozen=True)
@@ -325,3 +335,26 @@ def render_armature_png(
             demo_render._collection_of(block).remove(block)
         bpy.data.scenes.remove(scene)
     return Path(path)
+
+
+def track_and_reconstruct(video: QuadrupedVideo, kb_folder: str | os.PathLike):
+    """The add-on's clip workflow on a rendered video, in the context scene: the video as a
+    Movie Clip, its markers placed from the truth on the first frame (the marker set's, sized
+    for the spheres), *Track Joint Markers* (Blender's tracker) and *Reconstruct Motion* with
+    ``kb_folder`` as the scene's knowledge base. Returns (clip, tracks, result armature);
+    RuntimeError if an operator fails."""
+    scene = bpy.context.scene
+    clip = demo_render.load_movie_clip(video)
+    scene.pose_from_video.kb_path = str(kb_folder)
+    # The pattern a little larger than a sphere, so it holds the sphere's outline; the search
+    # area wide enough for a paw swinging forward (up to ~25 px a frame at 640 x 360).
+    pattern = max(15, int(np.ceil(2.7 * video.marker_radius_px)) | 1)
+    tracker = bridge.TrackerSettings(pattern, 4 * pattern, TRACKING_CHANNELS)
+    name = video.marker_set.name
+    bridge.add_joint_tracks(clip, video.joint_names, 0, video.points[0], tracker, name)
+    if bpy.ops.pose_from_video.track() != {"FINISHED"}:
+        raise RuntimeError("Track Joint Markers did not finish")
+    if bpy.ops.pose_from_video.reconstruct() != {"FINISHED"}:
+        raise RuntimeError("Reconstruct Motion did not finish")
+    tracks = bridge.tracks_from_clip(clip, video.joint_names)
+    return clip, tracks, bpy.context.view_layer.objects.active

@@ -53,13 +53,6 @@ def _install_standalone() -> None:
 _install_standalone()
 
 DEMO_CLIP = "D1_007_KAN01_001"  # dog_walk00, a held-out test clip of benchmarks/QUADRUPED_RESULTS
-TRACKING_CHANNELS = {  # each sphere's own colour, where the others nearby are dark
-    "head": "RGB",
-    "left_front_paw": "R",
-    "right_front_paw": "G",
-    "left_hind_paw": "B",
-    "right_hind_paw": "R",
-}
 SKELETON_BGR = (20, 140, 255)  # orange: the reconstruction, projected
 TRACK_BGR = (255, 255, 0)  # cyan: Blender's tracks
 TRUTH_BGR = (255, 255, 255)
@@ -115,31 +108,6 @@ def render(args: argparse.Namespace, out: Path, library: Path):
     )
     with cli.stdout_to_stderr():  # Blender prints a line per saved frame
         return demo_quadruped.render_quadruped_video(out / "frames", settings)
-
-
-def track_and_reconstruct(video, kb_folder: Path):
-    """The add-on's workflow on the video: markers from the truth on frame 0, Blender's
-    tracker, Reconstruct Motion. Returns (clip, tracks, result armature)."""
-    import bpy
-
-    from pose_from_video import cli, demo_render
-    from pose_from_video.video import bridge
-
-    scene = bpy.context.scene
-    clip = demo_render.load_movie_clip(video)
-    scene.pose_from_video.kb_path = str(kb_folder)
-    # The pattern a little larger than a sphere, so it holds the sphere's outline; the search
-    # area wide enough for a paw swinging forward (up to ~25 px a frame here).
-    pattern = max(15, int(np.ceil(2.7 * video.marker_radius_px)) | 1)
-    tracker = bridge.TrackerSettings(pattern, 4 * pattern, TRACKING_CHANNELS)
-    bridge.add_joint_tracks(clip, video.joint_names, 0, video.points[0], tracker, "dog")
-    with cli.stdout_to_stderr():
-        if bpy.ops.pose_from_video.track() != {"FINISHED"}:
-            raise SystemExit("error: tracking failed")
-        if bpy.ops.pose_from_video.reconstruct() != {"FINISHED"}:
-            raise SystemExit("error: Reconstruct Motion failed")
-    tracks = bridge.tracks_from_clip(clip, video.joint_names)
-    return clip, tracks, bpy.context.view_layer.objects.active
 
 
 def error_3d(kb, video, obj, tracks) -> dict:
@@ -234,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     pose_from_video.register()
     video = render(args, out, library)
     t_render = time.perf_counter()
-    clip, tracks, obj = track_and_reconstruct(video, kb_folder)
+    with cli.stdout_to_stderr():
+        clip, tracks, obj = demo_quadruped.track_and_reconstruct(video, kb_folder)
     t_solve = time.perf_counter()
     wolf = retarget_onto_wolf(obj)
     t_retarget = time.perf_counter()

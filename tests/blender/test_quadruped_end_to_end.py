@@ -1,0 +1,65 @@
+"""The quadruped workflow end to end with real parts: a Workbench video of the quadruped
+mannequin walking a held-out MANN clip, its head and paw markers placed from the truth on the
+first frame, Blender's own tracker, Reconstruct Motion against a small dog knowledge base of
+other MANN clips (a new marker armature), then the Rigify wolf metarig driven by it."""
+
+import numpy as np
+import pytest
+
+from tests.blender.helpers_quadruped import (
+    HELD_OUT,
+    KB_CLIPS,
+    MANN,
+    dog_kb,  # noqa: F401 (fixture)
+    needs_mann,
+)
+from tests.blender.helpers_result import addon, kb_cache  # noqa: F401 (fixtures)
+
+pytestmark = [pytest.mark.usefixtures("addon"), needs_mann]
+N_FRAMES = 16
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    from pose_from_video import demo_quadruped
+
+    settings = demo_quadruped.QuadrupedRenderSettings(
+        n_frames=N_FRAMES, size=(480, 270), clip=MANN / f"{HELD_OUT}.bvh", first_frame=60
+    )
+    return demo_quadruped.render_quadruped_video(tmp_path_factory.mktemp("dog_video"), settings)
+
+
+def test_a_rendered_dog_is_tracked_reconstructed_and_drives_the_wolf(
+    video,
+    dog_kb,  # noqa: F811 (fixture)
+):
+    from core.quadruped.evaluation import per_frame_error_cm
+    from core.quadruped.normalisation import normalise_poses
+    from core.quadruped.reconstruction import naive_baseline
+    from pose_from_video import demo_quadruped
+    from pose_from_video.quadruped.armature import stored_marker_positions
+
+    assert HELD_OUT not in KB_CLIPS
+    clip, tracks, obj = demo_quadruped.track_and_reconstruct(video, dog_kb)
+    # Blender's tracker follows the five spheres (measured: median 0.08 px, max 0.74 px).
+    errors = np.linalg.norm(tracks.points - video.points, axis=-1)
+    assert np.isfinite(errors).all()  # no marker lost
+    assert np.median(errors) < 0.5 and errors.max() < 3.0, errors
+    # The reconstruction against the truth, all 17 markers (measured 1.7 cm), and better than
+    # the naive baseline from the same tracks (measured 2.27 cm).
+    ms = video.marker_set
+    truth = normalise_poses(video.positions, ms)[0]
+    solved, frames = stored_marker_positions(obj)
+    assert len(frames) == N_FRAMES
+    error = per_frame_error_cm(normalise_poses(solved, ms)[0], truth).mean()
+    from core.quadruped.knowledge_base import load_quadruped_kb
+
+    kb = load_quadruped_kb(dog_kb)
+    base = naive_baseline(kb, tracks.image_up(), tracks.joint_names)
+    baseline = per_frame_error_cm(base, truth).mean()
+    assert error < 3.0 and error < baseline, (error, baseline)
+    # The world motion: the dog walks (about 1.1 m/s here, 0.5 m over the 16 frames) and the
+    # paws stand on the floor.
+    withers = solved[:, ms.markers.index("withers")]
+    assert np.linalg.norm(withers[-1, :2] - withers[0, :2]) > 0.25
+    assert np.nanmin(solved[:, ms.index(ms.paws), 2]) == pytest.approx(0.0, abs=1e-9)
