@@ -40,6 +40,10 @@ SOURCE_FORMAT = "pose_from_video.quadruped_source/1"
 PRESET_DIR = PRESETS_DIR / "quadruped"
 SOURCE_DIR = PRESET_DIR / "sources"
 READERS = ("bvh", "deepmimic_dog3d", "keypoint_csv", "marker_csv")
+LEGS = ("left_front", "right_front", "left_hind", "right_hind")
+"""The legs in the order of a marker set's ``paws``."""
+CHAINS = ("neck", "tail", *LEGS)
+"""The marker chains retargeting maps onto a rig's neck, tail and legs."""
 
 _PAIRS = Value("a list of [a, b] pairs", lambda x: isinstance(x, list))
 _SPEC_WORDS = "a joint name, {between = [a, b], t = 0.5} or {mean = [a, ...]}"
@@ -70,6 +74,7 @@ MARKER_SET_SCHEMA = Table(
         "bones": Table(values=_BONE, expected="a non-empty table of bones", non_empty=True),
         "colours": Table(values=_NUMBERS, expected="a table of marker = [r, g, b]"),
         "layout": Table(values=_NUMBERS, expected="a table of marker = [forward, up]"),
+        "chains": Table(keys={c: STRINGS for c in CHAINS}, required=LEGS),
     },
     required=("name", "markers", "root", "heading", "paws", "features"),
 )
@@ -124,6 +129,8 @@ class MarkerSet:
     colours: marker -> (r, g, b) in [0, 1], its track's colour in Blender (and its sphere in
     the demo); layout: marker -> (forward, up) metres from the root marker, where *Add Joint
     Markers* puts it on a side view of a standing animal.
+    chains: ``CHAINS`` name -> markers from the body outwards, for retargeting: each leg from
+    its root (withers / sacrum) to its paw (``paws`` order), the neck to the head, the tail.
     """
 
     name: str
@@ -138,6 +145,7 @@ class MarkerSet:
     bones: tuple[MarkerBone, ...] = ()
     colours: dict = field(default_factory=dict)
     layout: dict = field(default_factory=dict)
+    chains: dict = field(default_factory=dict)
     description: str = ""
     path: str = ""
 
@@ -283,6 +291,7 @@ def marker_set_from_dict(d: dict, name: str = "<dict>", path: str = "") -> Marke
         bones=_bones(d.get("bones", {}), physical, d["root"], name),
         colours=_vectors(d.get("colours", {}), markers, name, "colours", 3, (0.0, 1.0)),
         layout=_vectors(d.get("layout", {}), physical, name, "layout", 2, (-10.0, 10.0)),
+        chains=_chains(d.get("chains", {}), markers, paws, name),
         description=d.get("description", ""),
         path=path,
     )
@@ -333,6 +342,23 @@ def _bones(table: dict, physical: tuple[str, ...], root: str, name: str):
                 f"{name}: expected [bones] to reach every physical marker, missing {missing}"
             )
     return tuple(bones)
+
+
+def _chains(table: dict, markers, paws, name: str) -> dict:
+    """The ``[chains]`` table: at least two known markers each, legs ending at their paws."""
+    out = {}
+    for chain, names in table.items():
+        names = _names(names, name, f"chains.{chain}")
+        _known(names, markers, name, f"chains.{chain}")
+        if len(names) < 2:
+            raise InputError(f"{name}: expected chains.{chain} of 2 markers or more, got {names}")
+        out[chain] = names
+    for leg, paw in zip(LEGS, paws, strict=True):
+        if leg in out and out[leg][-1] != paw:
+            raise InputError(
+                f"{name}: expected chains.{leg} to end at its paw {paw!r}, got {out[leg][-1]!r}"
+            )
+    return out
 
 
 def source_from_dict(d: dict, marker_set: MarkerSet, name: str = "<dict>", path: str = ""):
