@@ -287,8 +287,8 @@ def render_armature_png(
     armatures,
     frame: float,
     size: tuple[int, int] = (640, 360),
-    azimuth_deg: float = -60.0,
-    elevation_deg: float = 15.0,
+    azimuth_deg: float = -30.0,
+    elevation_deg: float = 10.0,
 ) -> Path:
     """Render armatures' evaluated poses at scene ``frame`` as capsules (one per bone that
     deforms, or every bone of an armature without deforming ones) with Workbench into
@@ -358,3 +358,42 @@ def track_and_reconstruct(video: QuadrupedVideo, kb_folder: str | os.PathLike):
         raise RuntimeError("Reconstruct Motion did not finish")
     tracks = bridge.tracks_from_clip(clip, video.joint_names)
     return clip, tracks, bpy.context.view_layer.objects.active
+
+
+def rigify_wolf(context: bpy.types.Context | None = None) -> bpy.types.Object:
+    """Rigify's wolf metarig (``rigify/metarigs/Animals/wolf.py``), added headless to the
+    context scene (Rigify enabled for it if it is not); the new, active armature object."""
+    import addon_utils
+
+    context = context or bpy.context
+    if not addon_utils.check("rigify")[1]:
+        addon_utils.enable("rigify", default_set=True)
+    if context.view_layer.objects.active is not None and context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    before = set(bpy.data.objects.keys())
+    bpy.ops.object.armature_wolf_metarig_add()
+    (name,) = set(bpy.data.objects.keys()) - before
+    return bpy.data.objects[name]
+
+
+def retarget_onto_wolf(obj: bpy.types.Object, context: bpy.types.Context | None = None):
+    """A new Rigify wolf metarig driven by the quadruped result ``obj`` (its rig preset
+    ``presets/quadruped/rigs/rigify_wolf.toml``, detected), baked into a new action.
+    Returns (the wolf object, the core RetargetResult, the QuadrupedBoneMap used)."""
+    from .quadruped.retarget import retarget_quadruped_onto
+
+    wolf = rigify_wolf(context)
+    _, result, bone_map = retarget_quadruped_onto(obj, wolf)
+    return wolf, result, bone_map
+
+
+def paw_travel(wolf: bpy.types.Object, bone_map, frames) -> dict:
+    """leg -> (F, 3) world path of the wolf's paw (the tail of its leg's last bone) on scene
+    ``frames``, evaluated by Blender."""
+    from .retarget.bridge import evaluated_heads_tails
+
+    _, tails = evaluated_heads_tails(wolf, frames)
+    world = np.asarray(wolf.matrix_world, dtype=np.float64)
+    tails = tails @ world[:3, :3].T + world[:3, 3]
+    names = list(wolf.data.bones.keys())
+    return {leg: tails[:, names.index(bones[-1][-1])] for leg, bones in bone_map.legs.items()}

@@ -57,7 +57,6 @@ SKELETON_BGR = (20, 140, 255)  # orange: the reconstruction, projected
 TRACK_BGR = (255, 255, 0)  # cyan: Blender's tracks
 TRUTH_BGR = (255, 255, 255)
 WOLF_RGB = (0.75, 0.45, 0.15)
-MARKERS_RGB = (0.25, 0.6, 1.0)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -165,6 +164,28 @@ def save_overlay(path: Path, video, frame: int, obj, tracks) -> None:
     cv2.imwrite(str(path), image)
 
 
+def wolf_summary(wolf, bone_map, obj, retarget) -> dict:
+    """The wolf's motion: its paws' travel against the reconstructed paws' (times the root
+    scale the retarget fitted), and the paws' slide before and after foot locking."""
+    from pose_from_video import demo_quadruped
+    from pose_from_video.quadruped.armature import stored_marker_positions
+
+    solved, frames = stored_marker_positions(obj)
+    ms = demo_quadruped.load_marker_set(obj["pose_from_video_quadruped"])
+    paths = demo_quadruped.paw_travel(wolf, bone_map, frames)
+    out = {"preset": bone_map.preset, "root_scale": round(float(retarget.scale), 3)}
+    for (leg, path), paw in zip(paths.items(), ms.paws, strict=True):
+        source = solved[-1, ms.markers.index(paw), :2] - solved[0, ms.markers.index(paw), :2]
+        before, after = retarget.skate_cm[leg]
+        out[leg] = {
+            "bone": bone_map.legs[leg][-1][-1],
+            "travel_m": round(float(np.linalg.norm(path[-1, :2] - path[0, :2])), 3),
+            "markers_travel_x_scale_m": round(float(np.linalg.norm(source) * retarget.scale), 3),
+            "slide_cm": [round(float(before), 2), round(float(after), 2)],
+        }
+    return out
+
+
 def tracking_summary(tracks, video) -> dict:
     errors = np.linalg.norm(tracks.points - video.points, axis=-1)
     finite = np.isfinite(errors)
@@ -205,16 +226,15 @@ def main(argv: list[str] | None = None) -> int:
     with cli.stdout_to_stderr():
         clip, tracks, obj = demo_quadruped.track_and_reconstruct(video, kb_folder)
     t_solve = time.perf_counter()
-    wolf = retarget_onto_wolf(obj)
+    with cli.stdout_to_stderr():
+        wolf, retarget, bone_map = demo_quadruped.retarget_onto_wolf(obj)
     t_retarget = time.perf_counter()
     frame = video.n_frames // 2 if args.overlay_frame is None else args.overlay_frame
     overlay_png = out / f"overlay_{frame + 1:04d}.png"
     save_overlay(overlay_png, video, frame, obj, tracks)
     rig_png = out / f"rig_{frame + 1:04d}.png"
     with cli.stdout_to_stderr():
-        demo_quadruped.render_armature_png(
-            rig_png, [(wolf, WOLF_RGB), (obj, MARKERS_RGB)], clip.frame_start + frame
-        )
+        demo_quadruped.render_armature_png(rig_png, [(wolf, WOLF_RGB)], clip.frame_start + frame)
         bpy.ops.wm.save_as_mainfile(filepath=str(out / "result.blend"))
     summary = {
         "clip": f"{args.clip} frames {args.first_frame}..{args.first_frame + args.frames - 1}",
@@ -222,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         "knowledge_base": {"folder": str(kb_folder), "poses": int(kb.n_poses)},
         "tracking": tracking_summary(tracks, video),
         "error_3d": error_3d(kb, video, obj, tracks),
-        "wolf": wolf_summary(wolf, clip),
+        "wolf": wolf_summary(wolf, bone_map, obj, retarget),
         "files": {
             "overlay": str(overlay_png),
             "rig": str(rig_png),
@@ -258,7 +278,14 @@ def print_summary(s: dict) -> None:
         f"(max frame {e['max_frame_cm']:.2f}); naive baseline {e['baseline_mean_cm']:.2f} cm"
     )
     w = s["wolf"]
-    print(f"Rigify wolf: {w['bones']} bones keyed, paws travel {w['paw_travel_m']} m")
+    print(f"Rigify wolf metarig (preset {w['preset']}, root scale {w['root_scale']:.2f}):")
+    for leg in ("left_front", "right_front", "left_hind", "right_hind"):
+        r = w[leg]
+        print(
+            f"  {r['bone']:14s} travels {r['travel_m']:.2f} m (markers x scale "
+            f"{r['markers_travel_x_scale_m']:.2f} m), slide {r['slide_cm'][0]:.1f} -> "
+            f"{r['slide_cm'][1]:.1f} cm"
+        )
     sec = s["seconds"]
     print(
         f"Run time: {sec['total']:.0f} s (knowledge base {sec['knowledge_base']:.0f}, render "

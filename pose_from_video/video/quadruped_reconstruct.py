@@ -72,6 +72,7 @@ class QuadrupedSolveRequest:
         frames = self.frame_start + step * np.arange(len(world))
         meta = {
             "clip": self.clip_name,
+            "fps": float(self.tracks.fps),
             "clip_fps": float(self.tracks.fps),
             "scene_fps": float(self.scene_fps),
             "knowledge_base": str(knowledge.meta.get("folder", "")),

@@ -19,6 +19,16 @@ pytestmark = [pytest.mark.usefixtures("addon"), needs_mann]
 N_FRAMES = 16
 
 
+@pytest.fixture
+def rigify():
+    import addon_utils
+
+    was = addon_utils.check("rigify")[1]
+    yield
+    if not was:
+        addon_utils.disable("rigify", default_set=True)
+
+
 @pytest.fixture(scope="module")
 def video(tmp_path_factory):
     from pose_from_video import demo_quadruped
@@ -31,6 +41,7 @@ def video(tmp_path_factory):
 
 def test_a_rendered_dog_is_tracked_reconstructed_and_drives_the_wolf(
     video,
+    rigify,
     dog_kb,  # noqa: F811 (fixture)
 ):
     from core.quadruped.evaluation import per_frame_error_cm
@@ -63,3 +74,18 @@ def test_a_rendered_dog_is_tracked_reconstructed_and_drives_the_wolf(
     withers = solved[:, ms.markers.index("withers")]
     assert np.linalg.norm(withers[-1, :2] - withers[0, :2]) > 0.25
     assert np.nanmin(solved[:, ms.index(ms.paws), 2]) == pytest.approx(0.0, abs=1e-9)
+    # Rigify's wolf metarig, found by its preset, walks: each paw travels as far as the
+    # reconstructed paw does times the root scale the retarget fitted (the wolf is larger),
+    # and foot locking takes out the slide of the planted paws.
+    wolf, retarget, bone_map = demo_quadruped.retarget_onto_wolf(obj)
+    assert bone_map.preset == "rigify_wolf" and wolf.animation_data.action is not None
+    assert 1.2 < retarget.scale < 2.2, retarget.scale  # (measured 1.64)
+    paths = demo_quadruped.paw_travel(wolf, bone_map, frames)
+    for (leg, path), paw in zip(paths.items(), ms.paws, strict=True):
+        travel = np.linalg.norm(path[-1, :2] - path[0, :2])
+        source = solved[-1, ms.markers.index(paw), :2] - solved[0, ms.markers.index(paw), :2]
+        expected = np.linalg.norm(source) * retarget.scale
+        # (measured 0.60-1.07 m, within 2.5 % of the markers' times the scale)
+        assert travel > 0.3 and abs(travel - expected) < 0.1 * expected, (leg, travel, expected)
+        before, after = retarget.skate_cm[leg]
+        assert after < 0.5 < before, (leg, before, after)  # cm (measured 3.1-9.3 -> 0.0)
