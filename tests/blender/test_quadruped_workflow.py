@@ -219,3 +219,47 @@ def test_reconstruct_refuses_the_wrong_species_and_too_few_markers(
         reconstruct()
     assert snapshot() == before
     assert not any(o.type == "ARMATURE" for o in bpy.data.objects)
+
+
+def test_build_kb_builds_the_species_knowledge_base_from_the_libraries(
+    tmp_path,
+    settings,
+    addon,  # noqa: F811 (fixture)
+):
+    """Species dog and no saved folder: Build Knowledge Base reads the library's quadruped/
+    folder into a cache of its own, and Reconstruct Motion then solves against it."""
+    import bpy
+
+    from pose_from_video.video import kb
+    from tests.blender.helpers_quadruped import KB_CLIPS, MANN
+
+    library = tmp_path / "library"
+    (library / "quadruped").mkdir(parents=True)
+    for name in KB_CLIPS[:3]:  # links to the shared files, not copies
+        (library / "quadruped" / f"{name}.bvh").symlink_to(MANN / f"{name}.bvh")
+    saved_dirs, saved_cache = addon.mocap_dirs, addon.kb_cache_dir
+    addon.mocap_dirs, addon.kb_cache_dir = str(library), str(tmp_path / "cache")
+    try:
+        settings.species = "dog"
+        assert kb.status(bpy.context) == "Not built yet"
+        assert bpy.ops.pose_from_video.build_kb() == {"FINISHED"}
+        _, folder, _ = kb.quadruped_kb_location(bpy.context, "dog")
+        assert folder.name.startswith("quadruped_dog_") and (folder / "meta.json").is_file()
+        poses, clips, skipped = kb.status(bpy.context).split(", ")
+        assert int(poses.split()[0]) > 1000 and clips == "3 clips" and skipped == "0 skipped"
+        dog_clip(tmp_path / "frames", dog_tracks(names=F5))
+        before = snapshot()
+        assert reconstruct() == {"FINISHED"}
+        (obj,) = _new_objects(before)
+        meta = obj["pose_from_video_quadruped_markers"]["meta"]
+        assert meta["knowledge_base"] == str(folder)
+        # Without any quadruped file in the library: one message, nothing built.
+        empty = tmp_path / "empty"
+        empty.mkdir()
+        addon.mocap_dirs = str(empty)
+        kb.forget()
+        with pytest.raises(RuntimeError, match="expected at least one quadruped clip"):
+            bpy.ops.pose_from_video.build_kb()
+    finally:
+        addon.mocap_dirs, addon.kb_cache_dir = saved_dirs, saved_cache
+        kb.forget()
