@@ -6,6 +6,7 @@ import bpy
 
 from ...core.errors import InputError
 from .. import armature
+from ..quadruped.armature import MARKERS_KEY, QUADRUPED_KEY, is_quadruped_armature
 from . import bridge, kb, marker_sets, properties
 from .markers import clip_from_context
 
@@ -110,6 +111,9 @@ class POSE_FROM_VIDEO_PT_result(bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
         obj = active_result(context)
+        if obj is None and is_quadruped_armature(context.active_object):
+            _draw_quadruped(layout, context.active_object)
+            return
         if obj is None:
             layout.label(text="No result yet: Reconstruct in the Clip Editor", icon="INFO")
             return
@@ -127,6 +131,18 @@ class POSE_FROM_VIDEO_PT_result(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("pose_from_video.export_bvh", text="BVH", icon="EXPORT")
         row.operator("pose_from_video.export_fbx", text="FBX", icon="EXPORT")
+
+
+def _draw_quadruped(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    """The summary of a quadruped result (its markers' meta)."""
+    meta = obj[MARKERS_KEY].get("meta", {})
+    col = layout.column(align=True)
+    col.label(text=obj.name, icon="ARMATURE_DATA")
+    col.label(text=f"Markers: {obj[QUADRUPED_KEY]}, clip: {meta.get('clip', '?')}")
+    col.label(text=f"{meta.get('frames_solved', '?')} frames solved at {meta.get('fps', 0):g} fps")
+    col.label(text=f"Mean residual: {meta.get('mean_residual_px', float('nan')):.1f} px")
+    col.label(text=f"Knowledge base: {meta.get('kb_poses', '?')} poses")
+    layout.operator("pose_from_video.next_residual_frame", icon="NEXT_KEYFRAME")
 
 
 class POSE_FROM_VIDEO_PT_knowledge_base(bpy.types.Panel):

@@ -179,6 +179,10 @@ def test_reconstruct_a_dog_clip_makes_a_new_marker_armature(
     assert np.linalg.norm(points[dog.index(F5)] - tracked, axis=-1).mean() < 4.0  # px (2.5)
     residual = np.asarray(obj[bridge.RESIDUAL_PROP])
     assert residual.shape == (N_FRAMES,) and 0.0 < residual.mean() < 4.0  # px (2.3)
+    # Next Large Residual reads the stored residuals (every frame's is above 0.01 px).
+    bpy.context.scene.frame_set(3)
+    assert bpy.ops.pose_from_video.next_residual_frame(threshold=0.01) == {"FINISHED"}
+    assert bpy.context.scene.frame_current == 4
     # Running it again makes a second armature; the first keeps its action.
     action = obj.animation_data.action
     second = snapshot()
