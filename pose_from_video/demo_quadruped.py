@@ -377,14 +377,22 @@ def rigify_wolf(context: bpy.types.Context | None = None) -> bpy.types.Object:
 
 
 def retarget_onto_wolf(obj: bpy.types.Object, context: bpy.types.Context | None = None):
-    """A new Rigify wolf metarig driven by the quadruped result ``obj`` (its rig preset
-    ``presets/quadruped/rigs/rigify_wolf.toml``, detected), baked into a new action.
-    Returns (the wolf object, the core RetargetResult, the QuadrupedBoneMap used)."""
-    from .quadruped.retarget import retarget_quadruped_onto
+    """A new Rigify wolf metarig driven by the quadruped result ``obj`` through the add-on's
+    *Retarget* operator (source ``obj``, target the wolf, its quadruped rig preset detected):
+    the motion baked into a new action. Returns (the wolf object, the new action's retarget
+    info: preset, root_scale, skate_cm per leg (before, after foot locking), ...);
+    RuntimeError if the operator fails."""
+    from .quadruped.retarget import quadruped_bone_map_for
+    from .retarget import bake
 
+    context = context or bpy.context
     wolf = rigify_wolf(context)
-    _, result, bone_map = retarget_quadruped_onto(obj, wolf)
-    return wolf, result, bone_map
+    settings = context.scene.pose_from_video_retarget
+    settings.source, settings.target = obj, wolf
+    if bpy.ops.pose_from_video.retarget() != {"FINISHED"}:
+        raise RuntimeError("Retarget did not finish")
+    info = wolf.animation_data.action[bake.RETARGET_PROP].to_dict()
+    return wolf, info, quadruped_bone_map_for(wolf)
 
 
 def paw_travel(wolf: bpy.types.Object, bone_map, frames) -> dict:

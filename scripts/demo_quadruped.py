@@ -173,14 +173,16 @@ def wolf_summary(wolf, bone_map, obj, retarget) -> dict:
     solved, frames = stored_marker_positions(obj)
     ms = demo_quadruped.load_marker_set(obj["pose_from_video_quadruped"])
     paths = demo_quadruped.paw_travel(wolf, bone_map, frames)
-    out = {"preset": bone_map.preset, "root_scale": round(float(retarget.scale), 3)}
+    out = {"preset": retarget["preset"], "root_scale": round(float(retarget["root_scale"]), 3)}
     for (leg, path), paw in zip(paths.items(), ms.paws, strict=True):
         source = solved[-1, ms.markers.index(paw), :2] - solved[0, ms.markers.index(paw), :2]
-        before, after = retarget.skate_cm[leg]
+        before, after = retarget["skate_cm"][leg]
         out[leg] = {
             "bone": bone_map.legs[leg][-1][-1],
             "travel_m": round(float(np.linalg.norm(path[-1, :2] - path[0, :2])), 3),
-            "markers_travel_x_scale_m": round(float(np.linalg.norm(source) * retarget.scale), 3),
+            "markers_travel_x_scale_m": round(
+                float(np.linalg.norm(source) * retarget["root_scale"]), 3
+            ),
             "slide_cm": [round(float(before), 2), round(float(after), 2)],
         }
     return out
