@@ -29,6 +29,7 @@ import bpy
 import numpy as np
 
 from ...core.errors import InputError
+from ...core.formats.marker_sets import HUMAN
 from ...core.formats.markers import Markers, read_markers
 from ...core.formats.tracks import Tracks, read_tracks
 from ...core.knowledge.knowledge_base import KBSettings
@@ -127,6 +128,16 @@ def check(args: argparse.Namespace) -> Request:
         raise InputError(f"expected a positive --fps, got {args.fps}")
     if args.tracker != "blender" and markers is None:
         raise InputError(f"expected --markers with --tracker {args.tracker}, got --tracks")
+    tracks_read = read_tracks(tracks) if tracks else None
+    markers_read = read_markers(markers) if markers else None
+    inputs = (("--tracks", tracks, tracks_read), ("--markers", markers, markers_read))
+    for what, path, data in inputs:
+        if data is not None and data.marker_set != HUMAN:
+            raise InputError(
+                f"{path}: expected human joints for {what} (the batch command solves people), "
+                f"got marker_set {data.marker_set!r}: reconstruct it in the Clip Editor panel "
+                "or with python -m core solve video --kb DOG_KB"
+            )
     return Request(
         clip=clip,
         kb=kb_path,
@@ -136,8 +147,8 @@ def check(args: argparse.Namespace) -> Request:
         bvh=output_path(args.bvh, "BVH file", ".bvh"),
         fbx=output_path(args.fbx, "FBX file", ".fbx"),
         config=load_solver_config(args.preset).with_k(args.k),
-        tracks=read_tracks(tracks) if tracks else None,
-        markers=read_markers(markers) if markers else None,
+        tracks=tracks_read,
+        markers=markers_read,
         fps=float(args.fps),
         tracker=args.tracker,
     )

@@ -281,3 +281,19 @@ def test_one_parser_has_every_subcommand():
     parser = cli.build_parser()
     commands = parser._subparsers._group_actions[0].choices
     assert sorted(commands) == ["reconstruct", "retarget"]
+
+
+def test_dog_tracks_are_refused_by_the_batch_command(base, tmp_path, capsys):
+    """The batch reconstruct solves people: a dog's track file gets one line naming where a
+    dog is solved instead."""
+    from core.formats.tracks import Tracks, write_tracks
+
+    dog = tmp_path / "dog.json"
+    points = np.full((N_FRAMES, 2, 2), 50.0) + np.arange(2)[:, None] * 20.0
+    write_tracks(dog, Tracks(points, ("head", "withers"), 30.0, (320, 180), marker_set="dog"))
+    _fails(
+        _argv(**{**base, "tracks": str(dog)}),
+        capsys,
+        "expected human joints for --tracks (the batch command solves people), got marker_set "
+        "'dog'",
+    )
