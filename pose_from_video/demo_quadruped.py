@@ -1,9 +1,12 @@
-"""A short rendered video of a quadruped mannequin walking a MoCap clip, with its true markers.
+"""A short rendered video of a quadruped mannequin walking a MoCap clip, with its true markers,
+and the steps of the quadruped demo that follow it.
 
 Used by the quadruped demo (``scripts/demo_quadruped.py``) and the Blender end-to-end test::
 
     video = render_quadruped_video(folder, QuadrupedRenderSettings(n_frames=20))
-    clip = demo_render.load_movie_clip(video)    # the frames as an image-sequence Movie Clip
+    clip, tracks, obj = track_and_reconstruct(video, kb_folder)   # the add-on's operators
+    wolf, info, bone_map = retarget_onto_wolf(obj)                # Rigify's wolf metarig
+    render_armature_png("rig.png", [(wolf, (0.75, 0.45, 0.15))], frame)
 
 The mannequin is built from the marker set alone (seed ch. 8 works on markers): a dark grey
 capsule between the two markers of every bone of the set (``MarkerSet.bones``: withers -> neck ->
@@ -28,7 +31,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..core.quadruped.markers import MarkerSet, load_marker_set
+from ..core.quadruped.markers import MarkerSet, load_source_preset
 from ..core.quadruped.normalisation import headings
 from ..core.quadruped.readers import read_quadruped
 from . import demo_render
@@ -128,7 +131,7 @@ def render_quadruped_video(
     """Render the mannequin walking the settings' frames into ``folder``; the video and truth."""
     settings = settings or QuadrupedRenderSettings()
     clip = read_quadruped(Path(settings.clip), fps=settings.fps)
-    marker_set = load_marker_set(_marker_set_name(clip))
+    marker_set = load_source_preset(clip.meta["source"])[1]
     first, n = settings.first_frame, settings.n_frames
     positions = clip.positions[first : first + n]
     if first < 0 or len(positions) != n or not np.isfinite(positions).all():
@@ -182,13 +185,6 @@ def render_quadruped_video(
     )
 
 
-def _marker_set_name(clip) -> str:
-    """The marker set of a clip read by ``read_quadruped`` (its source preset's)."""
-    from ..core.quadruped.markers import load_source_preset
-
-    return load_source_preset(clip.meta["source"])[0].marker_set
-
-
 def marker_bones(marker_set: MarkerSet) -> list[tuple[str, str]]:
     """(head marker, tail marker) of every bone of the marker set (``MarkerSet.bones``)."""
     return [(b.head, b.tail) for b in marker_set.bones]
@@ -196,8 +192,7 @@ def marker_bones(marker_set: MarkerSet) -> list[tuple[str, str]]:
 
 def marker_colours(marker_set: MarkerSet, names) -> dict:
     """marker -> RGB of its sphere: the preset's ``colours``, white for a marker without one."""
-    table = getattr(marker_set, "colours", {}) or {}
-    return {m: tuple(float(c) for c in table.get(m, (1.0, 1.0, 1.0))) for m in names}
+    return {m: tuple(marker_set.colours.get(m, (1.0, 1.0, 1.0))) for m in names}
 
 
 def _marker_radius(marker: str) -> float:

@@ -168,10 +168,10 @@ def wolf_summary(wolf, bone_map, obj, retarget) -> dict:
     """The wolf's motion: its paws' travel against the reconstructed paws' (times the root
     scale the retarget fitted), and the paws' slide before and after foot locking."""
     from pose_from_video import demo_quadruped
-    from pose_from_video.quadruped.armature import stored_marker_positions
+    from pose_from_video.quadruped.armature import marker_set_of, stored_marker_positions
 
     solved, frames = stored_marker_positions(obj)
-    ms = demo_quadruped.load_marker_set(obj["pose_from_video_quadruped"])
+    ms = marker_set_of(obj)
     paths = demo_quadruped.paw_travel(wolf, bone_map, frames)
     out = {"preset": retarget["preset"], "root_scale": round(float(retarget["root_scale"]), 3)}
     for (leg, path), paw in zip(paths.items(), ms.paws, strict=True):

@@ -16,7 +16,11 @@ MARKER_SETS = (
         "Head, Hands, Feet",
         "The five feature joints of the seed's video solver (a quadruped: head and paws)",
     ),
-    ("F14", "14 Joints", "Head, neck, shoulders, elbows, wrists, hips, knees, ankles"),
+    (
+        "F14",
+        "14 Joints",
+        "Head, neck, shoulders, elbows, wrists, hips, knees, ankles (a quadruped: every marker)",
+    ),
     ("ALL", "All Joints", "Every canonical joint (a quadruped: every marker of its set)"),
 )
 
