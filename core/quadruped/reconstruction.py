@@ -17,20 +17,23 @@ Per video frame t with all feature markers (F5: head and paws) tracked:
 
    - prior E_p: the Mahalanobis distance of X~ from the neighbours' mean in the PCA subspace,
      sum_v c_v^2 / lambda_v (eq. 8.3 as a squared norm, not squared twice), sigma = 1;
-   - control E_c: the projected feature markers against the tracks, both centred on their
-     centroid (the seed's normalisation of F5^vid), in metres (pixels / scale), sigma =
-     ``control_sigma_m``;
+   - control E_c: the projected markers against the tracks, both centred on their centroid (the
+     seed's normalisation of F5^vid), in metres (pixels / scale), sigma = ``control_sigma_m``.
+     The seed tracks F5 only; here every marker of the set that is tracked in the frame counts
+     (``control = "tracked"``, as the human video solver's control term takes every tracked
+     joint), or only the feature markers (``control = "features"``, the seed's);
    - smoothness E_s: X~_t - 2 X^_{t-1} + X^_{t-2} over all markers, sigma = ``smooth_sigma_m``.
 
-Online: frame t uses only frames up to t, except the camera, estimated over the whole clip first
-as the human video solver does (the seed estimates its scale from the first frames). Frames
-without every feature marker get no retrieval; their poses are bridged by linear interpolation
-between the solved frames on either side (held at the ends).
+Retrieval always uses the feature markers (F5); the scale is fitted on the markers of the
+control term. Online: frame t uses only frames up to t, except the camera, estimated over the
+whole clip first as the human video solver does (the seed estimates its scale from the first
+frames). Frames without every feature marker get no retrieval; their poses are bridged by
+linear interpolation between the solved frames on either side (held at the ends).
 
 The output is normalised (withers at the origin, sacrum on the x-z plane, ``normalisation.py``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -43,6 +46,9 @@ from .marker_model import fit_marker_model
 from .normalisation import normalise_poses, rotation_z
 from .retrieval import K_NEIGHBOURS, LNG_WINDOW, lng_select, retriever_2d
 
+_CONTROL_DEFAULTS = {"features": (6, 0.03), "tracked": (14, 0.01)}
+"""control mode -> (n_components, control_sigma_m) when the config leaves them None."""
+
 
 @dataclass(frozen=True)
 class QuadrupedSolverConfig:
@@ -54,31 +60,59 @@ class QuadrupedSolverConfig:
     28 views): V = 6 against 4 / 8 / 12 / 20, sigma_c = 3 cm against 0.3 / 1 / 2 / 5 / 100 cm,
     sigma_s = 3 cm against 0.3 / 1 cm, a view window of 10 degrees against 5 / 20 / 360 (all
     neighbours), all K nodes kept by the graph (k_hat 64 lost 27 % on sitting and standing).
+    control: "tracked" (every tracked marker in the control term and the scale fit) or
+    "features" (the feature markers only, the seed's). n_components and control_sigma_m left
+    None take the defaults of the markers in the control term (``resolved``): V = 6 and 3 cm
+    for the feature markers alone (above), V = 14 and 1 cm for more, chosen on the same
+    validation clips (28 views, every marker tracked; better than the baseline by, walk / trot
+    / canter / other / all): V 6, 3 cm
+    13 / 43 / 26 / 30 / 30 %; V 6, 1 cm 17 / 47 / 32 / 36 / 36 %; V 10, 1 cm 20 / 49 / 35 / 37 /
+    38 %; V 14, 1 cm 22 / 51 / 36 / 37 / 38 %; V 10, 0.5 cm 19 / 48 / 35 / 35 / 37 %; V 12,
+    1.5 cm 20 / 49 / 34 / 37 / 37 %. "features" on them: 8 / 37 / 17 / 1 / 11 %.
     """
 
     k: int = K_NEIGHBOURS
     k_hat: int = K_NEIGHBOURS
     window: int = LNG_WINDOW
-    n_components: int = 6
+    n_components: int | None = None
     w_prior: float = 1.0
     w_control: float = 0.75
     w_smooth: float = 0.05
-    control_sigma_m: float = 0.03
+    control_sigma_m: float | None = None
     smooth_sigma_m: float = 0.03
     view_window_deg: float = 10.0
     min_neighbours: int = 16
+    control: str = "tracked"
 
     def __post_init__(self) -> None:
+        if self.control not in _CONTROL_DEFAULTS:
+            raise InputError(f"expected control 'tracked' or 'features', got {self.control!r}")
         for name in ("k", "k_hat", "window", "n_components", "min_neighbours"):
             value = getattr(self, name)
+            if value is None and name == "n_components":
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"expected {name} a whole number >= 1, got {value!r}")
         for name in ("w_prior", "w_control", "w_smooth"):
             if not getattr(self, name) >= 0:
                 raise InputError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         for name in ("control_sigma_m", "smooth_sigma_m"):
+            if name == "control_sigma_m" and self.control_sigma_m is None:
+                continue
             if not getattr(self, name) > 0:
                 raise InputError(f"expected {name} > 0 metres, got {getattr(self, name)!r}")
+
+    def resolved(self, n_control: int, n_features: int) -> "QuadrupedSolverConfig":
+        """This config with n_components and control_sigma_m set: given values stay, None takes
+        the default of a control term over the feature markers alone (``n_control`` ==
+        ``n_features`` or control "features") or over more markers."""
+        mode = "features" if self.control == "features" or n_control <= n_features else "tracked"
+        v, sigma = _CONTROL_DEFAULTS[mode]
+        return replace(
+            self,
+            n_components=v if self.n_components is None else self.n_components,
+            control_sigma_m=sigma if self.control_sigma_m is None else self.control_sigma_m,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,6 +165,18 @@ def check_tracks(kb: QuadrupedKB, points: np.ndarray, marker_names, fps: float |
             "(resample them first)"
         )
     return p[:, [names.index(m) for m in wanted]]
+
+
+def control_tracks(kb: QuadrupedKB, points: np.ndarray, marker_names, config) -> tuple:
+    """(M, C, 2) the tracked columns of the control term and their (C,) marker indices in the
+    marker set: every tracked marker of the set, or only the feature markers."""
+    names = tuple(marker_names)
+    if config.control == "features":
+        wanted = next(iter(kb.feature_joints.values()))
+    else:
+        wanted = tuple(m for m in kb.marker_names if m in names)
+    p = np.asarray(points, dtype=np.float64)[:, [names.index(m) for m in wanted]]
+    return p, kb.marker_set.index(wanted)
 
 
 def retrieve_neighbours(kb: QuadrupedKB, points: np.ndarray, k: int):
@@ -187,9 +233,10 @@ def solve_quadruped(
         )
     sel = lng_select(kb, poses, distances, cameras, config.window, config.k_hat, valid)
     azimuth, elevation = vote_views(kb.cameras, sel.cameras, sel.weights, valid)
-    fidx = kb.marker_set.index(markers)
-    mean_feat = _mean_feature_pose(kb, sel, valid, azimuth, fidx)
-    scale, _ = fit_scale_and_root(feat, mean_feat, azimuth, elevation)
+    ctrl, cidx = control_tracks(kb, points, marker_names, config)
+    config = config.resolved(len(cidx), len(markers))
+    mean_ctrl = _mean_feature_pose(kb, sel, valid, azimuth, cidx)
+    scale, _ = fit_scale_and_root(ctrl, mean_ctrl, azimuth, elevation)
     out = np.full((len(feat), kb.marker_set.n_markers, 3), np.nan)
     history: list[np.ndarray] = []
     for t in np.flatnonzero(valid):
@@ -199,8 +246,9 @@ def solve_quadruped(
         nbrs = aligned_neighbours(kb, sel.poses[t, ok], sel.cameras[t, ok], azimuth[t])
         model = fit_marker_model(nbrs, sel.weights[t, ok], config.n_components)
         axes = camera_axes(azimuth[t], elevation[t])
-        target = (feat[t] - feat[t].mean(axis=0)) / scale[t]
-        out[t] = _solve_frame(model, axes, fidx, target, history[-2:], config)
+        seen = np.isfinite(ctrl[t]).all(axis=1)  # the feature markers always are
+        target = (ctrl[t, seen] - ctrl[t, seen].mean(axis=0)) / scale[t]
+        out[t] = _solve_frame(model, axes, cidx[seen], target, history[-2:], config)
         history.append(out[t].ravel())
     out = _bridge_gaps(out, valid)
     normalised = normalise_poses(out, kb.marker_set)[0]

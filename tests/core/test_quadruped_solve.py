@@ -50,6 +50,23 @@ def held_out():
     return type(clip)(clip.positions[:150], clip.marker_names, clip.fps, clip.name, clip.meta)
 
 
+def test_the_model_size_and_control_sigma_follow_the_tracked_markers():
+    config = QuadrupedSolverConfig()
+    assert (config.n_components, config.control_sigma_m) == (None, None)
+    f5 = config.resolved(5, 5)
+    every = config.resolved(17, 5)
+    assert (f5.n_components, f5.control_sigma_m) == (6, 0.03)
+    assert (every.n_components, every.control_sigma_m) == (14, 0.01)
+    seed = QuadrupedSolverConfig(control="features").resolved(17, 5)
+    assert (seed.n_components, seed.control_sigma_m) == (6, 0.03)
+    given = QuadrupedSolverConfig(n_components=8, control_sigma_m=0.02).resolved(17, 5)
+    assert (given.n_components, given.control_sigma_m) == (8, 0.02)
+    with pytest.raises(InputError, match=r"expected control 'tracked' or 'features', got 'all'"):
+        QuadrupedSolverConfig(control="all")
+    with pytest.raises(InputError, match=r"expected n_components a whole number >= 1, got 0"):
+        QuadrupedSolverConfig(n_components=0)
+
+
 def test_marker_model_round_trip():
     rng = np.random.default_rng(0)
     poses = rng.normal(size=(40, 17, 3))
@@ -61,12 +78,21 @@ def test_marker_model_round_trip():
 
 
 @needs_data
-def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(small_kb, held_out):
+@pytest.mark.parametrize(
+    ("control", "at_most", "worst_cm"),
+    # Measured (sums over the four views, cm): features 11.67 against 15.08 for the baseline
+    # (23 % better), tracked (all 17 markers) 7.83 (48 %); the worst view 5.36 and 2.21 cm.
+    [("features", 0.85, 6.0), ("tracked", 0.6, 3.0)],
+)
+def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(
+    small_kb, held_out, control, at_most, worst_cm
+):
     truth = normalise_poses(held_out.positions, small_kb.marker_set)[0]
+    config = QuadrupedSolverConfig(control=control)
     solve, base = [], []
     for az, el in VIEWS:
         tracks = synthetic_tracks(truth, az, el, noise_px=1.0, rng=np.random.default_rng(0))
-        result = solve_quadruped(small_kb, tracks, small_kb.marker_names, fps=30.0)
+        result = solve_quadruped(small_kb, tracks, small_kb.marker_names, config, fps=30.0)
         assert result.solved.all()
         d_az = np.abs((result.azimuth - az + 180.0) % 360.0 - 180.0)
         assert np.median(d_az) < 12.0  # the view is voted right
@@ -76,9 +102,8 @@ def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(small_kb, held_ou
                 naive_baseline(small_kb, tracks, small_kb.marker_names), truth
             ).mean()
         )
-    # Measured: 11.67 cm summed over the four views against 15.08 for the baseline (23 %).
-    assert sum(solve) <= 0.85 * sum(base), (solve, base)
-    assert max(solve) < 6.0
+    assert sum(solve) <= at_most * sum(base), (solve, base)
+    assert max(solve) < worst_cm
 
 
 @needs_data
