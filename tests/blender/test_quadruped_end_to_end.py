@@ -6,7 +6,7 @@ other MANN clips (a new marker armature), then the Rigify wolf metarig driven by
 import numpy as np
 import pytest
 
-from tests.blender.helpers_quadruped import (
+from tests.blender.helpers_quadruped_clip import (
     HELD_OUT,
     KB_CLIPS,
     MANN,

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from tests.blender.helpers_quadruped import (
+from tests.blender.helpers_quadruped_clip import (
     N_FRAMES,
     dog_clip,
     dog_kb,  # noqa: F401 (fixture)
@@ -235,7 +235,7 @@ def test_build_kb_builds_the_species_knowledge_base_from_the_libraries(
     import bpy
 
     from pose_from_video.video import kb
-    from tests.blender.helpers_quadruped import KB_CLIPS, MANN
+    from tests.blender.helpers_quadruped_clip import KB_CLIPS, MANN
 
     library = tmp_path / "library"
     (library / "quadruped").mkdir(parents=True)
