@@ -2,11 +2,12 @@
 
 ``reconstruction.solve_quadruped`` returns normalised poses (withers at the origin, heading
 removed) and, per frame, the voted view (azimuth, elevation) and the scale (image units per
-metre) of a scaled orthographic camera. Its control term compares the projected feature markers
-with the tracked ones after centring both, so the image translation is the one that puts the
-projected features' centroid on the tracked features' centroid (``image_offsets``; a frame
-with some feature markers lost takes the mean offset of the others, one with none the offset
-interpolated from the frames around it).
+metre) of a scaled orthographic camera. Its control term compares the projected markers with
+the tracked ones after centring both, so the image translation is the one that puts the
+projected markers' centroid on the tracked markers' centroid (``image_offsets``, over the
+markers of the control term: every tracked one, or the feature markers; a frame with some of
+them lost takes the mean offset of the others, one with none the offset interpolated from the
+frames around it).
 
 World poses (``world_positions``): a pose seen from azimuth a looks like the pose turned by -a
 about the vertical seen from azimuth 0 (``reconstruction.aligned_neighbours``), so every frame
@@ -24,12 +25,12 @@ from .normalisation import rotation_z
 from .reconstruction import QuadrupedSolveResult
 
 
-def _checked(result: QuadrupedSolveResult, feature_up: np.ndarray) -> np.ndarray:
-    feat = np.asarray(feature_up, dtype=np.float64)
+def _checked(result: QuadrupedSolveResult, tracked_up: np.ndarray) -> np.ndarray:
+    p = np.asarray(tracked_up, dtype=np.float64)
     m = len(result.positions)
-    if feat.ndim != 3 or feat.shape[0] != m or feat.shape[2] != 2:
-        raise InputError(f"expected feature tracks of shape ({m}, n_features, 2), got {feat.shape}")
-    return feat
+    if p.ndim != 3 or p.shape[0] != m or p.shape[2] != 2:
+        raise InputError(f"expected tracks of shape ({m}, n_tracked, 2), got {p.shape}")
+    return p
 
 
 def projected_up(result: QuadrupedSolveResult) -> np.ndarray:
@@ -40,23 +41,24 @@ def projected_up(result: QuadrupedSolveResult) -> np.ndarray:
 
 
 def image_offsets(
-    result: QuadrupedSolveResult, feature_up: np.ndarray, feature_index: np.ndarray
+    result: QuadrupedSolveResult, tracked_up: np.ndarray, tracked_index: np.ndarray
 ) -> np.ndarray:
-    """(M, 2) the image translation of each frame: tracked minus projected features, averaged.
+    """(M, 2) the image translation of each frame: tracked minus projected markers, averaged.
 
     Parameters
     ----------
     result : the solve.
-    feature_up : (M, F, 2) the tracked feature markers, image (right, up), NaN where missing.
-    feature_index : (F,) their columns in the marker set.
+    tracked_up : (M, C, 2) the tracked markers of the control term, image (right, up), NaN
+        where missing.
+    tracked_index : (C,) their columns in the marker set.
     """
-    feat = _checked(result, feature_up)
-    proj = projected_up(result)[:, np.asarray(feature_index)]
-    if not np.isfinite(feat).all(axis=(1, 2)).any():
-        raise InputError("expected a frame with every feature marker tracked, got none")
-    # A frame with some features lost: the mean over the ones tracked (exact for an exact fit,
+    feat = _checked(result, tracked_up)
+    proj = projected_up(result)[:, np.asarray(tracked_index)]
+    # A frame with some markers lost: the mean over the ones tracked (exact for an exact fit,
     # where an interpolation from other frames would miss the legs' motion).
-    seen = np.isfinite(feat).all(axis=2)  # (M, F)
+    seen = np.isfinite(feat).all(axis=2)  # (M, C)
+    if not seen.any():
+        raise InputError("expected a frame with a tracked marker, got none")
     some = seen.any(axis=1)
     diff = np.where(seen[..., None], feat - proj, 0.0).sum(axis=1)
     out = np.full((len(feat), 2), np.nan)
@@ -68,10 +70,11 @@ def image_offsets(
 
 
 def image_points(
-    result: QuadrupedSolveResult, feature_up: np.ndarray, feature_index: np.ndarray
+    result: QuadrupedSolveResult, tracked_up: np.ndarray, tracked_index: np.ndarray
 ) -> np.ndarray:
-    """(M, n_markers, 2) every marker of the solve in the image, (right, up) image units."""
-    offsets = image_offsets(result, feature_up, feature_index)
+    """(M, n_markers, 2) every marker of the solve in the image, (right, up) image units
+    (``image_offsets``' arguments)."""
+    offsets = image_offsets(result, tracked_up, tracked_index)
     return projected_up(result) + offsets[:, None, :]
 
 
@@ -87,8 +90,8 @@ def residuals(points_up: np.ndarray, tracked_up: np.ndarray) -> np.ndarray:
 
 def world_positions(
     result: QuadrupedSolveResult,
-    feature_up: np.ndarray,
-    feature_index: np.ndarray,
+    tracked_up: np.ndarray,
+    tracked_index: np.ndarray,
     root_index: int,
     paw_index: np.ndarray,
 ) -> np.ndarray:
@@ -96,11 +99,11 @@ def world_positions(
 
     Parameters
     ----------
-    result, feature_up, feature_index : as ``image_offsets``.
+    result, tracked_up, tracked_index : as ``image_offsets``.
     root_index : the root marker's column (withers), placed above the origin on frame 0.
     paw_index : the paws' columns; the lowest paw over the clip touches z = 0.
     """
-    offsets = image_offsets(result, feature_up, feature_index)
+    offsets = image_offsets(result, tracked_up, tracked_index)
     turned = np.einsum("mij,mnj->mni", rotation_z(np.radians(-result.azimuth)), result.positions)
     axes0 = camera_axes(np.zeros_like(result.elevation), result.elevation)  # (M, 2, 3)
     # Orthonormal rows: axes0.T @ offset is the point of the image plane projecting to offset.

@@ -10,7 +10,7 @@ with its projected markers (the Clip Editor overlay) and per-frame residuals (*N
 Residual*).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import bpy
@@ -21,7 +21,12 @@ from ...core.formats.tracks import Tracks
 from ...core.quadruped import placement
 from ...core.quadruped.knowledge_base import QuadrupedKB, QuadrupedKBSettings
 from ...core.quadruped.markers import MarkerSet
-from ...core.quadruped.reconstruction import QuadrupedSolveResult, solve_quadruped
+from ...core.quadruped.reconstruction import (
+    QuadrupedSolverConfig,
+    QuadrupedSolveResult,
+    control_tracks,
+    solve_quadruped,
+)
 from ..jobs import Progress
 from ..quadruped.armature import MARKERS_KEY, create_marker_armature
 from . import bridge, kb, marker_sets
@@ -37,6 +42,7 @@ class QuadrupedSolveRequest:
     clip_name: str
     frame_start: float  # scene frame of the tracks' frame 0
     scene_fps: float
+    config: QuadrupedSolverConfig = field(default_factory=QuadrupedSolverConfig)
 
     def _points(self) -> tuple[np.ndarray, tuple[str, ...]]:
         """The tracks (right, up) with the marker set's virtual markers (the horse's forehead)."""
@@ -52,22 +58,21 @@ class QuadrupedSolveRequest:
         if progress is not None:
             progress(0.2, "solving")
         points, names = self._points()
-        return knowledge, solve_quadruped(knowledge, points, names, fps=self.tracks.fps)
+        result = solve_quadruped(knowledge, points, names, self.config, fps=self.tracks.fps)
+        return knowledge, result
 
     def create(self, context: bpy.types.Context, value) -> bpy.types.Object:
         """The new armature of a solve, linked to the clip with its projection and residuals."""
         knowledge, result = value
         ms = knowledge.marker_set
         points, names = self._points()
-        features = next(iter(knowledge.feature_joints.values()))
-        feat = points[:, [names.index(m) for m in features]]
-        fidx = ms.index(features)
+        # The markers of the solve's control term place it in the image and the world.
+        ctrl, cidx = control_tracks(knowledge, points, names, self.config)
         world = placement.world_positions(
-            result, feat, fidx, ms.markers.index(ms.root), ms.index(ms.paws)
+            result, ctrl, cidx, ms.markers.index(ms.root), ms.index(ms.paws)
         )
-        image = placement.image_points(result, feat, fidx)
-        tracked = ms.index(names)
-        residual = placement.residuals(image[:, tracked], points)
+        image = placement.image_points(result, ctrl, cidx)
+        residual = placement.residuals(image[:, ms.index(names)], points)
         step = self.scene_fps / self.tracks.fps
         frames = self.frame_start + step * np.arange(len(world))
         meta = {

@@ -267,3 +267,38 @@ def test_build_kb_builds_the_species_knowledge_base_from_the_libraries(
     finally:
         addon.mocap_dirs, addon.kb_cache_dir = saved_dirs, saved_cache
         kb.forget()
+
+
+def test_every_tracked_marker_counts_in_the_solve(
+    tmp_path,
+    settings,
+    dog_kb,  # noqa: F811 (fixture)
+):
+    """All 17 markers tracked (Add Joint Markers' All Joints): the solve fits every one of them
+    (core's control term over the tracked markers), not just the head and paws."""
+    from core.quadruped.evaluation import per_frame_error_cm
+    from core.quadruped.markers import load_marker_set
+    from core.quadruped.normalisation import normalise_poses
+    from pose_from_video.quadruped.armature import stored_marker_positions
+    from pose_from_video.video import bridge
+
+    settings.kb_path = str(dog_kb)
+    dog = load_marker_set("dog")
+    truth = normalise_poses(held_out_truth(), dog)[0]
+    tracks = dog_tracks()
+    dog_clip(tmp_path / "frames", tracks)
+    before = snapshot()
+    assert reconstruct() == {"FINISHED"}
+    (obj,) = _new_objects(before)
+    solved, _ = stored_marker_positions(obj)
+    # (measured 2.12 cm: on this six-clip knowledge base more markers do not help, V = 14
+    # components fit too freely; 1.56 cm from the head and paws alone)
+    assert per_frame_error_cm(normalise_poses(solved, dog)[0], truth).mean() < 3.0
+    # Every marker's projection is near its track, the elbows and hocks too (measured 2.7 px
+    # on average, 2.7 px at most for the left elbow and right hock).
+    near = []
+    for t in range(0, len(solved), 5):
+        points, _ = bridge.projection_at(obj, t)
+        near.append(np.linalg.norm(points - tracks.points[t], axis=-1))
+    near = np.array(near)
+    assert near.mean() < 4.0 and near[:, dog.index(["left_elbow", "right_hock"])].max() < 6.0

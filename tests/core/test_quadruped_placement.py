@@ -85,9 +85,9 @@ def test_offsets_need_one_complete_frame_and_matching_shapes():
     ms = load_marker_set("dog")
     result = _result(np.zeros((4, ms.n_markers, 3)), 0.0, 0.0, 100.0)
     fidx = ms.index(ms.features["F5"])
-    with pytest.raises(InputError, match="every feature marker tracked, got none"):
+    with pytest.raises(InputError, match="expected a frame with a tracked marker, got none"):
         placement.image_offsets(result, np.full((4, 5, 2), np.nan), fidx)
-    with pytest.raises(InputError, match=r"feature tracks of shape \(4, n_features, 2\)"):
+    with pytest.raises(InputError, match=r"expected tracks of shape \(4, n_tracked, 2\)"):
         placement.image_offsets(result, np.zeros((3, 5, 2)), fidx)
 
 
