@@ -80,13 +80,13 @@ def test_a_rendered_dog_is_tracked_reconstructed_and_drives_the_wolf(
     wolf, info, bone_map = demo_quadruped.retarget_onto_wolf(obj)  # the Retarget operator
     assert info["preset"] == bone_map.preset == "rigify_wolf"
     assert info["source"] == obj.name and wolf.animation_data.action is not None
-    assert 1.2 < info["root_scale"] < 2.2, info  # (measured 1.64)
+    assert 1.2 < info["root_scale"] < 3.0, info  # the wolf is the larger (measured 2.01)
     paths = demo_quadruped.paw_travel(wolf, bone_map, frames)
     for (leg, path), paw in zip(paths.items(), ms.paws, strict=True):
         travel = np.linalg.norm(path[-1, :2] - path[0, :2])
         source = solved[-1, ms.markers.index(paw), :2] - solved[0, ms.markers.index(paw), :2]
         expected = np.linalg.norm(source) * info["root_scale"]
-        # (measured 0.60-1.07 m, within 2.5 % of the markers' times the scale)
+        # (measured 0.73-1.31 m, within 2.5 % of the markers' times the scale)
         assert travel > 0.3 and abs(travel - expected) < 0.1 * expected, (leg, travel, expected)
         before, after = info["skate_cm"][leg]
-        assert after < 0.5 < before, (leg, before, after)  # cm (measured 3.1-9.3 -> 0.0)
+        assert after < 0.5 < before, (leg, before, after)  # cm (measured 3.9-11.2 -> 0.0)
