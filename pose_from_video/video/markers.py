@@ -16,8 +16,8 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ...core.errors import InputError
 from ..retarget import bridge as retarget_bridge
-from . import bridge
-from .properties import TRACKING_METHODS, marker_joints
+from . import bridge, marker_sets
+from .properties import TRACKING_METHODS, active_marker_set
 
 
 def clip_from_context(context: bpy.types.Context) -> bpy.types.MovieClip | None:
@@ -61,8 +61,9 @@ def outside_message(clip: bpy.types.MovieClip, scene_frame: int) -> str:
 
 class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
     """Add a track for each joint of the marker set at the current frame, laid out as a T-pose
-    (or where the 2D joint detector finds the person) for you to drag onto the person (joints
-    that already have a track are kept)"""
+    (a quadruped: standing, seen from its right; or, for a person, where the 2D joint detector
+    finds them) for you to drag onto the person or animal (joints that already have a track are
+    kept)"""
 
     bl_idname = "pose_from_video.add_markers"
     bl_label = "Add Joint Markers"
@@ -84,17 +85,28 @@ class POSE_FROM_VIDEO_OT_add_markers(bpy.types.Operator):
         clip = clip_from_context(context)
         settings = context.scene.pose_from_video
         frame = bridge.clip_frame_index(clip, context.scene.frame_current)
-        names = marker_joints(settings.marker_set)
         try:
+            species = active_marker_set(settings)
+            names = marker_sets.trackable_names(species, settings.marker_set)
+            if self.detect and marker_sets.is_quadruped(species):
+                raise InputError(
+                    f"expected a human marker set for Detect (the 2D joint detector finds "
+                    f"people), got the {species} marker set"
+                )
             positions = self._detected(clip, frame, names) if self.detect else None
             tracker = bridge.TrackerSettings(settings.pattern_size, settings.search_size)
-            created = bridge.add_joint_tracks(clip, names, frame, positions, tracker=tracker)
+            created = bridge.add_joint_tracks(
+                clip, names, frame, positions, tracker=tracker, marker_set=species
+            )
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         kept = len(names) - len(created)
         how = " where the detector found them" if self.detect else ""
-        self.report({"INFO"}, f"Added {len(created)} joint markers{how} ({kept} existed already)")
+        self.report(
+            {"INFO"},
+            f"Added {len(created)} {species} joint markers{how} ({kept} existed already)",
+        )
         return {"FINISHED"}
 
     def _detected(self, clip, frame: int, names) -> np.ndarray:
@@ -200,6 +212,14 @@ class POSE_FROM_VIDEO_OT_track(bpy.types.Operator):
             self.method = context.scene.pose_from_video.tracking_method
         if self.method != "PRIOR":
             return None
+        marker_set = marker_sets.clip_marker_set(clip_from_context(context))
+        if marker_set != marker_sets.HUMAN:
+            self.report(
+                {"ERROR"},
+                f"The pose-prior tracker is for human joint markers only (its prior is the human "
+                f"knowledge base), got {marker_set} markers: use Blender's tracker",
+            )
+            return {"CANCELLED"}
         backwards = self.backwards
         if not self.properties.is_property_set("backwards"):
             backwards = context.scene.pose_from_video.track_backwards

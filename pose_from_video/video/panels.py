@@ -4,8 +4,10 @@ active result and the knowledge base)."""
 
 import bpy
 
+from ...core.errors import InputError
 from .. import armature
-from . import bridge, kb
+from ..quadruped.armature import MARKERS_KEY, QUADRUPED_KEY, is_quadruped_armature
+from . import bridge, kb, marker_sets, properties
 from .markers import clip_from_context
 
 
@@ -27,6 +29,9 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         settings = context.scene.pose_from_video
 
         col = layout.column(align=True)
+        col.prop(settings, "species", text="")
+        col.prop(settings, "kb_path", text="")
+        col.label(text=_species_line(clip, settings), icon="INFO")
         col.prop(settings, "marker_set", text="")
         row = col.row(align=True)
         row.operator("pose_from_video.add_markers", icon="TRACKER")
@@ -77,6 +82,16 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         col.operator("pose_from_video.build_kb", icon="FILE_REFRESH")
 
 
+def _species_line(clip: bpy.types.MovieClip, settings) -> str:
+    """Whose markers the clip has and which species the knowledge base is."""
+    try:
+        kb_set = properties.active_marker_set(settings)
+    except InputError:
+        kb_set = "?"
+    clip_set = marker_sets.clip_marker_set(clip) if bridge.joint_tracks(clip) else "none"
+    return f"Clip markers: {clip_set}, knowledge base: {kb_set}"
+
+
 def active_result(context: bpy.types.Context) -> bpy.types.Object | None:
     """The active object if it is a result armature, else the scene's last result."""
     obj = context.active_object
@@ -99,6 +114,9 @@ class POSE_FROM_VIDEO_PT_result(bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
         obj = active_result(context)
+        if obj is None and is_quadruped_armature(context.active_object):
+            _draw_quadruped(layout, context.active_object)
+            return
         if obj is None:
             layout.label(text="No result yet: Reconstruct in the Clip Editor", icon="INFO")
             return
@@ -118,6 +136,18 @@ class POSE_FROM_VIDEO_PT_result(bpy.types.Panel):
         row.operator("pose_from_video.export_fbx", text="FBX", icon="EXPORT")
 
 
+def _draw_quadruped(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    """The summary of a quadruped result (its markers' meta)."""
+    meta = obj[MARKERS_KEY].get("meta", {})
+    col = layout.column(align=True)
+    col.label(text=obj.name, icon="ARMATURE_DATA")
+    col.label(text=f"Markers: {obj[QUADRUPED_KEY]}, clip: {meta.get('clip', '?')}")
+    col.label(text=f"{meta.get('frames_solved', '?')} frames solved at {meta.get('fps', 0):g} fps")
+    col.label(text=f"Mean residual: {meta.get('mean_residual_px', float('nan')):.1f} px")
+    col.label(text=f"Knowledge base: {meta.get('kb_poses', '?')} poses")
+    layout.operator("pose_from_video.next_residual_frame", icon="NEXT_KEYFRAME")
+
+
 class POSE_FROM_VIDEO_PT_knowledge_base(bpy.types.Panel):
     """The MoCap knowledge base the solver retrieves poses from"""
 
@@ -129,6 +159,9 @@ class POSE_FROM_VIDEO_PT_knowledge_base(bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
+        settings = context.scene.pose_from_video
+        layout.prop(settings, "species")
+        layout.prop(settings, "kb_path")
         layout.label(text=kb.status(context))
         layout.operator("pose_from_video.build_kb", icon="FILE_REFRESH")
 

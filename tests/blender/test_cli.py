@@ -301,3 +301,19 @@ def test_a_hostile_knowledge_base_fails_with_one_line(base, saved_kb, tmp_path, 
     assert [line for line in err if line.startswith("error")] == err[-1:], err[-3:]
     assert str(hostile) in err[-1] and "expected" in err[-1], err[-1]
     assert not Path(base["out"]).exists()
+
+
+def test_dog_tracks_are_refused_by_the_batch_command(base, tmp_path, capsys):
+    """The batch reconstruct solves people: a dog's track file gets one line naming where a
+    dog is solved instead."""
+    from core.formats.tracks import Tracks, write_tracks
+
+    dog = tmp_path / "dog.json"
+    points = np.full((N_FRAMES, 2, 2), 50.0) + np.arange(2)[:, None] * 20.0
+    write_tracks(dog, Tracks(points, ("head", "withers"), 30.0, (320, 180), marker_set="dog"))
+    _fails(
+        _argv(**{**base, "tracks": str(dog)}),
+        capsys,
+        "expected human joints for --tracks (the batch command solves people), got marker_set "
+        "'dog'",
+    )
