@@ -363,13 +363,13 @@ def _nan_positions(obj, armature):
 
 CASES = {
     # import tracks: the file
-    "import_tracks: a folder": (
+    "import_tracks: a folder": (  # a folder is an OpenPose sequence: this one has none
         _import(lambda s: str(s.folder)),
-        r"expected an existing tracks file, got a folder",
+        r"expected OpenPose \*_keypoints\.json files, got none",
     ),
     "import_tracks: missing": (
         _import(lambda s: str(s.folder / "no.json")),
-        r"no\.json: expected an existing tracks file, got none",
+        r"no\.json: expected an existing keypoint file, got none",
     ),
     "import_tracks: a broken link": (
         _import(
