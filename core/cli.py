@@ -175,11 +175,9 @@ def _with_intrinsics(config, args: argparse.Namespace):
     """The solver config with a known focal length / scale from the command line, if given."""
     from dataclasses import replace
 
-    for name in ("focal_px", "scale"):
-        value = getattr(args, name)
-        if value is not None and not (math.isfinite(value) and value > 0):
-            flag = "--" + name.replace("_", "-")
-            raise InputError(f"expected {flag} as a positive number, got {value}")
+    from .solve.config import FOCAL_PX_RANGE, SCALE_RANGE
+
+    _check_args(args, focal_px=FOCAL_PX_RANGE, scale=SCALE_RANGE)
     return replace(
         config,
         focal_px=args.focal_px if args.focal_px is not None else config.focal_px,

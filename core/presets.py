@@ -103,35 +103,33 @@ def read_toml(path: str | Path, what: str = "preset") -> dict:
 
     Raises
     ------
-    InputError : "<path>: cannot read the <what> (<reason>)" for a path that is no readable
-        file (a folder, a broken link, a device), "<name>: not valid TOML (...)" for bytes that
-        are not UTF-8 TOML, integers of over 4300 digits or nesting deeper than
-        ``checks.MAX_JSON_DEPTH``.
+    InputError : "<path>: expected a readable <what> TOML file, got <what came>" for a path
+        that is no readable file (none, a folder, a broken link, a device); "<name>: expected
+        valid TOML, got ..." (or UTF-8 text, numbers Python can read, nesting at most
+        ``checks.MAX_JSON_DEPTH`` deep).
     """
     path = Path(path)
     problem = checks.file_problem(path, _MAX_TOML_BYTES)
-    if problem and problem != "none":
-        raise InputError(f"{path}: cannot read the {what} (expected a TOML file, got {problem})")
+    if problem:
+        raise InputError(f"{path}: expected a readable {what} TOML file, got {problem}")
     try:
         with open(path, "rb") as f:
             data = tomllib.load(f)
     except OSError as exc:
-        raise InputError(f"{path}: cannot read the {what} ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path.name}: not valid TOML ({exc})") from exc
-    except UnicodeDecodeError as exc:
         raise InputError(
-            f"{path.name}: not valid TOML (expected UTF-8, got {exc.reason})"
-        ) from None
+            f"{path}: expected a readable {what} TOML file, got {exc.strerror}"
+        ) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path.name}: expected valid TOML, got {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path.name}: expected UTF-8 TOML text, got {exc.reason}") from None
     except RecursionError:
         raise InputError(
-            f"{path.name}: not valid TOML (expected nesting at most {checks.MAX_JSON_DEPTH} "
-            "deep, got deeper than the parser can go)"
+            f"{path.name}: expected TOML nested at most {checks.MAX_JSON_DEPTH} deep, got "
+            "deeper than the parser can go"
         ) from None
     except ValueError as exc:  # an integer of more than 4300 digits
-        raise InputError(
-            f"{path.name}: not valid TOML (expected numbers Python can read, got {exc})"
-        ) from None
+        raise InputError(f"{path.name}: expected TOML numbers Python can read, got {exc}") from None
     if checks.json_depth(data) > checks.MAX_JSON_DEPTH:
         raise InputError(
             f"{path.name}: expected tables and arrays nested at most {checks.MAX_JSON_DEPTH} "

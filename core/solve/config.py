@@ -77,10 +77,14 @@ class SolverConfig:
         return replace(self, k=k, k_hat=min(self.k_hat, k))
 
 
+FOCAL_PX_RANGE = (1.0, 1e6)
+"""A known focal length, pixels (a lens of 45 degrees on a 1280 px image: about 1500)."""
+SCALE_RANGE = (1.0, 1e6)
+"""A known scale at the subject, pixels per metre (a person of 300 px: about 170)."""
 _COUNT_K = integer(1, checks.MAX_NEIGHBOURS)  # the command line's --k has the same bound
 _KEPT = integer(1, 16_384)  # neighbours kept per frame: each enters the local model
 _KERNEL = integer(1, 4_096)  # neighbours in each evaluation of a kernel energy
-_NFEV = integer(1, 1_000)
+_NFEV = integer(1, 200)
 _COMPONENTS = integer(1, 1_000)
 _WEIGHT = number(0.0, 1e6)
 _TOLERANCE = number(1e-15, 1.0)
@@ -110,9 +114,9 @@ VIDEO_SOLVER_SCHEMA = Table(
             keys={k: _WEIGHT for k in EnergyWeights.__dataclass_fields__},
             required=tuple(EnergyWeights.__dataclass_fields__),
         ),
-        "focal_px": number(1.0, 1e7, "pixels"),
-        "scale": number(1e-6, 1e9, "pixels per metre"),
-        "camera_sigma": number(0.0, 1e4, "frames"),
+        "focal_px": number(*FOCAL_PX_RANGE, "pixels"),
+        "scale": number(*SCALE_RANGE, "pixels per metre"),
+        "camera_sigma": number(1e-3, 1e4, "frames"),
         "kernel_neighbours": _KERNEL,
         "tilt_gate_deg": number(1e-3, 360.0, "degrees"),
         "stream_frames": integer(1, 1_000_000),

@@ -76,12 +76,22 @@ VIDEO = {
     "max_nfev of a million": (
         "max_nfev",
         "max_nfev = 1000000",
-        r"max_nfev an integer in \[1, 1000\], got 1000000",
+        r"max_nfev an integer in \[1, 200\], got 1000000",
     ),
     "a boolean n_components": (
         "n_components",
         "n_components = true",
         r"n_components an integer in \[1, 1000\], got True",
+    ),
+    "a camera_sigma of 0 (a division by zero)": (
+        "name",
+        'name = "pfv"\ncamera_sigma = 0',
+        r"camera_sigma a number in \[0.001, 10000\] frames, got 0",
+    ),
+    "a scale of 1e-6 px per metre (a pose of 1e8 m)": (
+        "name",
+        'name = "pfv"\nscale = 1e-6',
+        r"scale a number in \[1, 1e\+06\] pixels per metre, got 1e-06",
     ),
     "an unknown key": (
         "name",
@@ -101,12 +111,12 @@ VIDEO = {
     "nesting 100,000 deep": (
         "name",
         'name = "pfv"\nx = ' + "[" * 100_000 + "]" * 100_000,
-        r"not valid TOML \(expected nesting at most 64 deep, got deeper than the parser can go\)",
+        r"expected TOML nested at most 64 deep, got deeper than the parser can go",
     ),
     "an integer of 5000 digits": (
         "k =",
         "k = " + "9" * 5000,
-        r"not valid TOML \(expected numbers Python can read",
+        r"expected TOML numbers Python can read",
     ),
     "a table nested in the weights": (
         "smooth",
@@ -149,7 +159,7 @@ def test_a_config_that_is_a_folder_a_link_or_not_utf8(tmp_path):
         load_solver_config(str(folder))
     with pytest.raises(
         InputError,
-        match=r"dir.toml: cannot read the feature sets \(expected a TOML file, got a folder\)",
+        match=r"dir.toml: expected a readable feature sets TOML file, got a folder",
     ):
         load_feature_sets(folder)
     link = tmp_path / "link.toml"
@@ -157,15 +167,14 @@ def test_a_config_that_is_a_folder_a_link_or_not_utf8(tmp_path):
     with pytest.raises(
         InputError,
         match=(
-            r"link.toml: cannot read the feature sets \(exp"
-            r"ected a TOML file, got a broken symbolic link"
+            r"link.toml: expected a readable feature sets TOML file, got a broken symbolic link"
         ),
     ):
         load_feature_sets(link)
     raw = tmp_path / "raw.toml"
     raw.write_bytes(b'name = "\xff"\n')
     with pytest.raises(
-        InputError, match=r"raw.toml: not valid TOML \(expected UTF-8, got invalid start byte\)"
+        InputError, match=r"raw.toml: expected UTF-8 TOML text, got invalid start byte"
     ):
         load_solver_config(str(raw))
 

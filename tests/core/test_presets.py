@@ -110,9 +110,9 @@ def test_a_missing_or_broken_file_and_a_wrong_format(tmp_path):
     with pytest.raises(InputError) as e:
         load_preset(tmp_path / "missing.toml", SCHEMA, "test preset")
     assert _one_line(e) == (
-        f"{tmp_path / 'missing.toml'}: cannot read the test preset (No such file or directory)"
+        f"{tmp_path / 'missing.toml'}: expected a readable test preset TOML file, got none"
     )
-    with pytest.raises(InputError, match=r"^bad.toml: not valid TOML \(") as e:
+    with pytest.raises(InputError, match=r"^bad.toml: expected valid TOML, got ") as e:
         _load(tmp_path, 'name = "x\n')
     _one_line(e)
     with pytest.raises(InputError) as e:

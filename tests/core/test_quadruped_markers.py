@@ -128,7 +128,7 @@ def test_a_source_must_map_exactly_the_markers_and_with_valid_specs():
 def test_a_file_that_is_not_toml_names_itself(tmp_path: Path):
     path = tmp_path / "broken.toml"
     path.write_text('format = "pose_from_video.quadruped_markers/1"\nmarkers = [\n')
-    with pytest.raises(InputError, match=r"broken.toml: not valid TOML"):
+    with pytest.raises(InputError, match=r"broken.toml: expected valid TOML"):
         load_marker_set(path)
     with pytest.raises(InputError, match=r"expected a preset of \['deepmimic_dog3d'"):
         load_source_preset("c3d_cat")

@@ -162,7 +162,9 @@ def test_feature_preset_errors_name_the_file(tmp_path):
     bad.write_text("[feature_sets]\n")
     with pytest.raises(InputError, match=r"bad.toml: expected format"):
         load_feature_sets(bad)
-    with pytest.raises(InputError, match=r"missing.toml: cannot read the feature sets"):
+    with pytest.raises(
+        InputError, match=r"missing.toml: expected a readable feature sets TOML file, got none"
+    ):
         load_feature_sets(tmp_path / "missing.toml")
 
 

@@ -89,7 +89,7 @@ def test_a_known_scale_is_kept_and_bad_intrinsics_are_refused(
     for flag in ("--scale", "--focal-px"):
         code, stdout, stderr = _solve(capsys, kb_folder, track_file, tmp_path / "b.npz", flag, "-3")
         assert code == 2 and stdout == ""
-        assert stderr == f"error: expected {flag} as a positive number, got -3.0\n"
+        assert stderr == f"error: expected {flag} as a finite number in [1, 1e+06], got -3.0\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.npz"]
 
 
