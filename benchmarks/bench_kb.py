@@ -37,8 +37,8 @@ from core.knowledge.knowledge_base import (  # noqa: E402
     load_knowledge_base,
     save_knowledge_base,
 )
-from core.knowledge.olng import select_neighbours  # noqa: E402
 from core.knowledge.retrieval import Retriever, clear_tree_cache  # noqa: E402
+from core.knowledge.selection import select_neighbours  # noqa: E402
 from core.parallel import usable_cores  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"

@@ -47,8 +47,8 @@ from core.body.canonical import CANONICAL_JOINTS  # noqa: E402
 from core.evaluation.synthetic import F5, SyntheticConfig, synthesize_tracks  # noqa: E402
 from core.ingest.mocap import load_clip  # noqa: E402
 from core.knowledge.knowledge_base import load_knowledge_base  # noqa: E402
-from core.knowledge.olng import select_neighbours  # noqa: E402
 from core.knowledge.retrieval import cached_retriever, query_tracks  # noqa: E402
+from core.knowledge.selection import select_neighbours  # noqa: E402
 from core.solve.config import load_solver_config  # noqa: E402
 from core.solve.neighbours import retriever_for, use_retriever  # noqa: E402
 from core.solve.video import solve_motion  # noqa: E402

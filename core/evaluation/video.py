@@ -19,8 +19,8 @@ from ..errors import InputError
 from ..formats.tracks import Tracks
 from ..knowledge.features import load_feature_sets
 from ..knowledge.knowledge_base import KnowledgeBase, normalise_rotations, normalised_positions
-from ..knowledge.olng import select_neighbours
 from ..knowledge.retrieval import Retriever, query_tracks
+from ..knowledge.selection import select_neighbours
 from .metrics import heading_aligned_joint_error_cm
 from .synthetic import SyntheticConfig, synthesize_tracks
 

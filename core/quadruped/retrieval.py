@@ -20,8 +20,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from ..knowledge.olng import Selection, select_neighbours
+from ..knowledge.olng import Selection
 from ..knowledge.retrieval import Neighbours, Retriever
+from ..knowledge.selection import select_neighbours
 from .knowledge_base import FEATURES_3D, QuadrupedKB
 
 LNG_WINDOW = 10  # Z, ch. 8.5.1.1

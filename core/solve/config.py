@@ -48,7 +48,7 @@ class SolverConfig:
     k_hat: int = 256
     use_olng: bool = True
     window: int = 8
-    two_way: bool = False  # OLNG scores paths back and ahead (offline; olng.select_neighbours)
+    two_way: bool = False  # OLNG scores paths back and ahead (offline; selection.select_neighbours)
     n_components: int = 32
     control_case: int = 2
     keyframe_weight: float = 10.0

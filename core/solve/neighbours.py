@@ -19,8 +19,8 @@ from ..body import quaternion as quat
 from ..errors import InputError
 from ..formats.tracks import Tracks
 from ..knowledge.knowledge_base import KnowledgeBase
-from ..knowledge.olng import select_neighbours
 from ..knowledge.retrieval import Neighbours, Retriever, cached_retriever, query_tracks
+from ..knowledge.selection import select_neighbours
 from ..parallel import usable_cores
 from .config import SolverConfig
 from .local_model import align_hemisphere

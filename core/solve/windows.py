@@ -4,7 +4,7 @@ A video solve of M frames at K = 4096 would hold, for the whole clip at once, th
 (M, K) of rows, poses, cameras and distances and the two-way OLNG's path costs: about 340 KiB
 per frame, 33 GiB for 100,000 frames. Streamed, each window of ``SolverConfig.stream_frames``
 frames is queried, run through the OLNG (which carries its paths across the windows:
-``olng.select_windows``) and reduced to its K-hat weighted neighbours, which go to a
+``selection.select_windows``) and reduced to its K-hat weighted neighbours, which go to a
 :class:`WindowStore`: in memory for a clip of one window, else in a temporary folder. The camera
 estimate and the frame-by-frame fit then read the store back one window at a time. What stays
 for the whole clip is per frame a few numbers (the tracks, the camera, the result's rotations
@@ -23,8 +23,8 @@ import numpy as np
 
 from ..formats.tracks import Tracks
 from ..knowledge.knowledge_base import KnowledgeBase
-from ..knowledge.olng import select_windows
 from ..knowledge.retrieval import query_tracks
+from ..knowledge.selection import select_windows
 from .config import SolverConfig
 from .neighbours import WeightedNeighbours, check_tracks, retriever_for
 

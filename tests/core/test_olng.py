@@ -5,8 +5,9 @@ import pytest
 
 from core.body.projection import camera_grid, project
 from core.errors import InputError
-from core.knowledge.olng import OnlineLazyNeighbourhoodGraph, camera_adjacency, select_neighbours
+from core.knowledge.olng import OnlineLazyNeighbourhoodGraph, camera_adjacency
 from core.knowledge.retrieval import Retriever, query_tracks
+from core.knowledge.selection import select_neighbours
 from tests.core.test_retrieval import JOINTS, clip_angles, pose_positions, synthetic_kb
 
 N_FRAMES = 100  # per knowledge-base clip; pose index = clip * N_FRAMES + frame

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from core.formats.tracks import Tracks
-from core.knowledge.olng import select_neighbours, select_windows
 from core.knowledge.retrieval import Retriever, query_tracks
+from core.knowledge.selection import select_neighbours, select_windows
 from core.solve.config import load_solver_config
 from core.solve.neighbours import retrieve
 from core.solve.video import solve_motion
