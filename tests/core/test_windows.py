@@ -156,3 +156,17 @@ def test_a_large_k_streams_fewer_frames_at_a_time():
     assert window_frames(PFV.with_k(100_000), 10**9) == (256 << 20) // (56 * 100_000) == 47
     assert window_frames(PFV.with_k(100_000), 1000) == 256  # k is at most the rows
     assert window_frames(replace(PFV, stream_frames=1), 10**9) == 1
+
+
+def test_known_poses_and_key_frames_cross_the_windows_unchanged(solver_kb, held_out, temp_folder):
+    from .test_known_poses import with_known
+
+    tracks = with_known(held_out.tracks(35.0, 20.0), held_out.positions, frames=(3, 20, 33))
+    tracks = replace(tracks, keyframes=(15, 16, 17))
+    one = solve_motion(solver_kb, tracks, PFV)
+    windows = solve_motion(solver_kb, tracks, replace(PFV, stream_frames=16))
+    np.testing.assert_array_equal(windows.positions, one.positions)
+    np.testing.assert_array_equal(windows.rotations, one.rotations)
+    # the known frames are the known poses, in the user's world
+    err = np.linalg.norm(windows.positions[[3, 20, 33]] - held_out.positions[[3, 20, 33]], axis=-1)
+    assert err.max() < 0.05
