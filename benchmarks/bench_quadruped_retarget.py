@@ -3,9 +3,10 @@
 Prints a markdown table (pasted into benchmarks/QUADRUPED_RETARGET_RESULTS.md); asserts
 nothing. Per source clip and target rig: the root scale (the legs' ratio), how far the rig's
 paws are from the source paws mapped onto it (``tests/blender/helpers_quadruped.paw_errors``,
-without foot locking, as % of the rig's elbow-to-paw length and in cm), and the paws' slide
-over the source's contacts (mean horizontal travel per contact, cm) without and with locking,
-all read from the rigs' *evaluated* poses.
+as % of the rig's elbow-to-paw length and in cm): without foot locking (the legs reach every
+goal: it measures the IK) and with it (how far locking holds the paws off the source's), and
+the paws' slide over the source's contacts (mean horizontal travel per contact, cm) without
+and with locking, all read from the rigs' *evaluated* poses.
 
     python benchmarks/bench_quadruped_retarget.py [--frames 120] [--clips D1_009_KAN01_001 ...]
         [--rigs wolf horse cat wolf_generated mann_dog]
@@ -43,7 +44,7 @@ def _install() -> None:
     standalone.install()
 
 
-def _row(clip, kind, n_frames) -> str:
+def _row(clip, kind, n_frames, contact: dict) -> str:
     import bpy
 
     from core.quadruped.readers import read_quadruped
@@ -54,10 +55,11 @@ def _row(clip, kind, n_frames) -> str:
     first = CLIPS.get(clip, 0)
     source_obj = hq.marker_armature(data.positions[first : first + n_frames], data.fps)
     target = hq.build_rig(kind)
-    source, _, free, bone_map = hq.retarget(source_obj, target, foot_lock=False)
-    error = hq.paw_errors(source, target, bone_map)
+    source, _, free, bone_map = hq.retarget(source_obj, target, foot_lock=False, **contact)
+    free_error = hq.paw_errors(source, target, bone_map)
     _, free_paws = hq.evaluated_legs(target, bone_map, source.frames)
-    _, _, locked, _ = hq.retarget(source_obj, target, foot_lock=True)
+    _, _, locked, _ = hq.retarget(source_obj, target, foot_lock=True, **contact)
+    error = hq.paw_errors(source, target, bone_map)
     _, locked_paws = hq.evaluated_legs(target, bone_map, source.frames)
     leg = hq.leg_lengths(target, bone_map).mean()
     before = hq.slide_cm(free_paws, locked.contacts)
@@ -65,8 +67,9 @@ def _row(clip, kind, n_frames) -> str:
     pct = 100.0 * error / leg
     return (
         f"| {clip} ({data.meta.get('label', '')}, from {first}) | {kind} | {bone_map.preset} | "
-        f"{free.scale:.2f} | {100 * leg:.1f} | {np.median(pct):.2f} | "
-        f"{np.percentile(pct, 95):.2f} | {pct.max():.2f} ({100 * error.max():.2f} cm) | "
+        f"{free.scale:.2f} | {100 * leg:.1f} | {100 * free_error.max() / leg:.2f} | "
+        f"{np.median(pct):.2f} | {np.percentile(pct, 95):.2f} | "
+        f"{pct.max():.2f} ({100 * error.max():.2f} cm) | "
         f"{locked.contacts.mean():.2f} | {before.mean():.2f} | {after.mean():.3f} |"
     )
 
@@ -76,6 +79,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=120)
     parser.add_argument("--clips", nargs="+", default=list(CLIPS))
     parser.add_argument("--rigs", nargs="+", default=None)
+    parser.add_argument("--contact-height", type=float, default=None, help="metres")
+    parser.add_argument("--contact-speed", type=float, default=None, help="m/s")
     args = parser.parse_args()
     _install()
     import importlib
@@ -84,16 +89,22 @@ def main() -> None:
 
     from tests.blender.helpers_quadruped import RIGS
 
-    print(f"bpy {bpy.app.version_string}, {args.frames} frames at 30 fps per clip")
+    contact = {
+        k: v
+        for k, v in (("contact_height", args.contact_height), ("contact_speed", args.contact_speed))
+        if v is not None
+    }
+    print(f"bpy {bpy.app.version_string}, {args.frames} frames at 30 fps per clip, {contact}")
     importlib.import_module("addon_utils").enable("rigify", default_set=True)
     print(
-        "| source clip | rig | preset | root scale | leg cm | paw error median % | 95 % | "
-        "max % | contact share | slide free cm | slide locked cm |"
+        "| source clip | rig | preset | root scale | leg cm | paw error free max % | "
+        "paw error locked median % | 95 % | max % | contact share | slide free cm | "
+        "slide locked cm |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for clip in args.clips:
         for kind in args.rigs or RIGS:
-            print(_row(clip, kind, args.frames), flush=True)
+            print(_row(clip, kind, args.frames, contact), flush=True)
 
 
 if __name__ == "__main__":

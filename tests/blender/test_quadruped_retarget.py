@@ -75,16 +75,15 @@ def test_the_paws_follow_the_source_paws(walk, kind):
     assert target.animation_data.action == action
     error = paw_errors(source, target, bone_map)
     leg = leg_lengths(target, bone_map).mean()
-    # measured (py313): worst paw 2.3 % (wolf), 3.1 % (horse), 2.4 % (cat), 2.4 % (generated),
-    # 1.3 % (MANN) of the elbow-to-paw length; the median under 1 %
-    assert error.max() < 0.06 * leg, (kind, error.max() / leg)
-    assert np.median(error) < 0.015 * leg, (kind, np.median(error) / leg)
+    # measured (py313 and py311, benchmarks/bench_quadruped_retarget.py): under 0.005 % of
+    # the elbow-to-paw length on every rig; the legs reach every goal of this walk
+    assert error.max() < 0.005 * leg, (kind, error.max() / leg)
     # the paws' own motion: a walk lifts each paw, the rig's by about the legs' ratio
     _, paws = evaluated_legs(target, bone_map, source.frames)
     lift = np.ptp(paws[..., 2], axis=0)
     _, src_paws, src_length = source_legs(source)
     ratio = leg_lengths(target, bone_map).sum() / src_length
-    np.testing.assert_allclose(lift, ratio * np.ptp(src_paws[..., 2], axis=0), rtol=0.25)
+    np.testing.assert_allclose(lift, ratio * np.ptp(src_paws[..., 2], axis=0), rtol=0.01)
 
 
 def test_on_its_own_skeleton_the_dogs_lower_legs_land_on_the_source_joints(walk):
@@ -138,7 +137,8 @@ def test_foot_locking_keeps_planted_paws_still(walk, kind):
     assert contacts.shape == (N_FRAMES, 4) and (contacts.sum(axis=0) > 10).all()
     before, after = slide_cm(free_paws, contacts), slide_cm(locked_paws, contacts)
     leg_cm = 100.0 * leg_lengths(target, bone_map).mean()
-    # measured (py313): 2-15 cm of slide per contact unlocked, under 0.1 cm locked
+    # measured (py313, bench): 3-12 cm of slide per contact unlocked (by rig size), locked at
+    # most 0.001 cm
     assert (before > 0.02 * leg_cm).all(), before
     assert (after < 0.005 * leg_cm).all() and (after < 0.1 * before).all(), (before, after)
     np.testing.assert_allclose(after, [locked.skate_cm[leg][1] for leg in LEGS], atol=0.05)
