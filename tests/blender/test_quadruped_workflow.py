@@ -291,14 +291,14 @@ def test_every_tracked_marker_counts_in_the_solve(
     assert reconstruct() == {"FINISHED"}
     (obj,) = _new_objects(before)
     solved, _ = stored_marker_positions(obj)
-    # (measured 2.12 cm: on this six-clip knowledge base more markers do not help, V = 14
-    # components fit too freely; 1.56 cm from the head and paws alone)
+    # (measured 1.68 cm; 1.56 cm from the head and paws alone: on this six-clip knowledge base
+    # more markers do not help)
     assert per_frame_error_cm(normalise_poses(solved, dog)[0], truth).mean() < 3.0
-    # Every marker's projection is near its track, the elbows and hocks too (measured 2.7 px
-    # on average, 2.7 px at most for the left elbow and right hock).
+    # Every marker's projection is near its track, the elbows and hocks too (measured 1.9 px
+    # on average, 2.1 px at most for the left elbow and right hock).
     near = []
     for t in range(0, len(solved), 5):
         points, _ = bridge.projection_at(obj, t)
         near.append(np.linalg.norm(points - tracks.points[t], axis=-1))
     near = np.array(near)
-    assert near.mean() < 4.0 and near[:, dog.index(["left_elbow", "right_hock"])].max() < 6.0
+    assert near.mean() < 3.0 and near[:, dog.index(["left_elbow", "right_hock"])].max() < 5.0
