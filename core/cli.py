@@ -266,9 +266,10 @@ def _solve_video(args: argparse.Namespace) -> int:
 
     _check_outputs([args.out, args.bvh], "result")
     _check_args(args, k=(1, checks.MAX_NEIGHBOURS))
+    # the human solver's settings are checked first: a bad --config is named before the --kb
+    config = _with_intrinsics(load_solver_config(args.config).with_k(args.k), args)
     if kb_species(args.kb) != "human":
         return _solve_video_quadruped(args)
-    config = _with_intrinsics(load_solver_config(args.config).with_k(args.k), args)
     tracks = read_tracks(Path(args.tracks))
     check_species(tracks, "human", args.tracks, args.kb)
     kb = load_knowledge_base(Path(args.kb))
