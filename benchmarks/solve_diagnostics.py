@@ -6,6 +6,9 @@ the mean joint error (cm, eq. 4.13 on normalised poses) of:
 - ``base``: the naive baseline, the unweighted mean of the K neighbours (as evaluate reports);
 - ``wmean``: their weighted mean (the solve's weights: OLNG ** weight_power), one view;
 - ``best``: the nearest of the K neighbours to the truth (what retrieval delivered at best);
+- ``top2d``: the neighbour whose own F5 projection fits the tracks best; ``corr2d``: per frame
+  the correlation over the K neighbours of that 2D misfit with the 3D error (near 0: the tracks
+  cannot tell the right neighbours from the wrong ones);
 - ``span``: the truth projected on each frame's local PCA model (what the model can express);
 - ``solve``: the solve with the estimated camera (``--config``, overrides by ``--set``);
 - ``el*``: the same solve with the true elevation; ``cam*``: true elevation and azimuth;
@@ -36,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from core.body import quaternion as quat  # noqa: E402
 from core.body.canonical import CANONICAL_JOINTS  # noqa: E402
+from core.body.projection import camera_axes  # noqa: E402
 from core.evaluation.synthetic import F5, SyntheticConfig, synthesize_tracks  # noqa: E402
 from core.evaluation.video import check_held_out, normalised_truth, parse_views  # noqa: E402
 from core.ingest.mocap import load_clip  # noqa: E402
@@ -43,8 +47,12 @@ from core.knowledge.knowledge_base import load_knowledge_base, normalise_rotatio
 from core.solve import video as video_mod  # noqa: E402
 from core.solve.config import load_solver_config  # noqa: E402
 from core.solve.energies import EnergyWeights  # noqa: E402
-from core.solve.neighbours import aligned_positions, heading_quat, neighbour_mean  # noqa: E402
-from core.solve.neighbours import retrieve  # noqa: E402
+from core.solve.neighbours import (  # noqa: E402
+    aligned_positions,
+    heading_quat,
+    neighbour_mean,
+    retrieve,  # noqa: E402
+)
 
 DATA = ROOT.parent / "shared" / "data"
 TERMS = ("prior", "pose", "control", "smooth", "camera")
@@ -74,9 +82,13 @@ def term_energies(problem, x: np.ndarray) -> dict:
     r = problem.residuals(x[None])[0]
     k = len(problem.nb_weights)
     n_ctrl = 2 * int(problem._present.sum()) if problem.control_case == 2 else 0
-    sizes = [k, k, n_ctrl]
+    if problem.variant == "ch4":
+        sizes = [problem.model.n_components, len(problem._pos_basis), n_ctrl]
+    else:
+        sizes = [k, k, n_ctrl]
     if problem.prev1 is not None and problem.prev2 is not None:
-        sizes.append(k if problem.nb_accel is not None else problem.prev1.size)
+        kernel = problem.variant == "ch5" and problem.nb_accel is not None
+        sizes.append(k if kernel else problem.prev1.size)
     else:
         sizes.append(0)
     sizes.append(4)
@@ -193,6 +205,26 @@ def weighted_mean(kb, nb) -> np.ndarray:
     return out
 
 
+def two_d_evidence(kb, nb, points: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """How much the tracks say about which neighbour is right: per frame, the correlation over
+    the K neighbours between each one's own 2D misfit (its F5 joints seen by its own camera,
+    scale and offset fitted) and its 3D error; and the 3D error (cm) of the best-fitting one."""
+    fidx = kb.joint_indices(F5)
+    corr, top = [], []
+    for t in np.flatnonzero(nb.valid):
+        p, c = nb.poses[t], nb.cameras[t]
+        axes = camera_axes(kb.cameras[c, 0], kb.cameras[c, 1])  # (K, 2, 3)
+        proj = np.einsum("knd,ked->kne", np.asarray(kb.positions[p][:, fidx], float), axes)
+        x = points[t] - points[t].mean(0)
+        pc = proj - proj.mean(1, keepdims=True)
+        s = np.einsum("kne,ne->k", pc, x) / np.einsum("kne,kne->k", pc, pc)
+        misfit = np.sqrt(((s[:, None, None] * pc - x) ** 2).sum(-1).mean(-1))
+        e3 = np.linalg.norm(kb.positions[p] - truth[t], axis=-1).mean(-1)
+        corr.append(np.corrcoef(misfit, e3)[0, 1])
+        top.append(100 * e3[np.argmin(misfit)])
+    return float(np.nanmean(corr)), float(np.mean(top))
+
+
 def solve_err(kb, tracks, config, nb, truth, probe=None) -> tuple[float, float]:
     """(error cm, mean elevation error deg) of one solve."""
     if probe is None:
@@ -221,6 +253,7 @@ def one_view(kb, clip, truth, config, az, el, energies: bool, cams: bool = True)
     row["wmean"] = error_cm(weighted_mean(kb, nb)[ok], truth[ok])
     d = np.linalg.norm(kb.positions[nb.poses[ok]] - truth[ok][:, None], axis=-1).mean(-1)
     row["best"] = float(100 * d.min(axis=1).mean())
+    row["corr2d"], row["top2d"] = two_d_evidence(kb, nb, tracks.image_up(), truth)
     truth_rot = normalise_rotations(clip.local_rotations())
     probe = Probe(kb, truth_rot, rel_az, truth) if energies else None
     row["solve"], row["el_err_deg"] = solve_err(kb, tracks, config, nb, truth, probe)
@@ -249,8 +282,9 @@ def one_view(kb, clip, truth, config, az, el, energies: bool, cams: bool = True)
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--kb", type=Path, default=ROOT / "out" / "kb_hdm_only_take_out")
-    ap.add_argument("--classes", nargs="+", default=["squat1Reps"])
+    ap.add_argument("--classes", nargs="*", default=["squat1Reps"])
     ap.add_argument("--take", default="bd_{}_001", help="HDM05 take pattern, {} = class")
+    ap.add_argument("--paths", nargs="*", default=[], type=Path, help="other held-out clips")
     ap.add_argument("--views", default="az90,el40")
     ap.add_argument("--config", default="pfv")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
@@ -261,10 +295,12 @@ def main() -> int:
     kb = load_knowledge_base(args.kb)
     config = configured(args.config, args.set)
     rows = []
-    cols = ["base", "wmean", "best", "span", "solve", "el*", "cam*", "el_err_deg"]
+    cols = ["base", "wmean", "best", "top2d", "corr2d", "span", "solve", "el*", "cam*"]
+    cols.append("el_err_deg")
     print(f"{'clip':>34s} {'view':>7s} " + " ".join(f"{c:>6s}" for c in cols), flush=True)
-    for cls in args.classes:
-        path = DATA / "hdm05" / f"HDM_{args.take.format(cls)}_120.amc"
+    paths = [DATA / "hdm05" / f"HDM_{args.take.format(c)}_120.amc" for c in args.classes]
+    for path in paths + list(args.paths):
+        cls = path.stem
         clip = load_clip(path, fps=kb.settings.fps)
         check_held_out(kb, [clip])
         truth = normalised_truth(kb, clip)
