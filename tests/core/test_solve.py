@@ -57,6 +57,7 @@ def test_ch4_error_on_a_held_out_clip(solver_kb, held_out):
 def test_pfv_error_on_a_held_out_clip(solver_kb, held_out):
     pfv = load_solver_config("pfv")
     assert (pfv.window, pfv.two_way, pfv.weight_power, pfv.warm_start) == (12, True, 2.0, "best")
+    assert pfv.kernel_neighbours == 256 == pfv.k_hat  # the kernels' centre: all K_hat neighbours
     result = solve_motion(solver_kb, held_out.tracks(35.0, 20.0), pfv.with_k(512))
     # measured 2.64 (one-way OLNG: 2.71 with window 12, 2.92 with window 24; 2.65 with ch5's
     # window 8 and eq. 5.5 weights on this one view of 40 frames; on the 9-view protocol the
