@@ -59,9 +59,10 @@ def test_pfv_error_on_a_held_out_clip(solver_kb, held_out):
     assert (pfv.window, pfv.two_way, pfv.weight_power, pfv.warm_start) == (12, True, 2.0, "best")
     assert pfv.kernel_neighbours == 256 == pfv.k_hat  # the kernels' centre: all K_hat neighbours
     result = solve_motion(solver_kb, held_out.tracks(35.0, 20.0), pfv.with_k(512))
-    # measured 2.64 (one-way OLNG: 2.71 with window 12, 2.92 with window 24; 2.65 with ch5's
-    # window 8 and eq. 5.5 weights on this one view of 40 frames; on the 9-view protocol the
-    # preset is 10% better on walks than one-way window 24, VIDEO_RESULTS.md)
+    # measured 2.61 (2.64 with the kernels over the 64 best-weighted neighbours; one-way OLNG:
+    # 2.71 with window 12, 2.92 with window 24; 2.65 with ch5's window 8 and eq. 5.5 weights on
+    # this one view of 40 frames; on the 9-view protocol the preset is 10% better on walks than
+    # one-way window 24, VIDEO_RESULTS.md)
     assert mean_joint_error_cm(result.normalised, held_out.truth) < 3.4
 
 
