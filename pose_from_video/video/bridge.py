@@ -411,10 +411,10 @@ def add_joint_tracks(
     """
     names = tuple(joint_names)
     positions_px = _new_marker_positions(clip, names, frame, positions_px, marker_set)
-    marker_sets.set_clip_marker_set(clip, marker_set)
     tracker = tracker or TrackerSettings()
     width, height = _clip_size(clip)
     corners, search_min, search_max = _marker_shape(clip, tracker.pattern_size, tracker.search_size)
+    marker_sets.set_clip_marker_set(clip, marker_set)  # only once every check has passed
     created = []
     for name, (x, y) in zip(names, positions_px, strict=True):
         if name in clip.tracking.tracks:

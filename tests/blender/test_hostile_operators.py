@@ -159,6 +159,26 @@ def _cache_meta(text):
     return setup
 
 
+def _saved_meta(text):
+    """The scene's Knowledge Base folder a copy of the cached one with its meta.json replaced
+    (a saved folder is loaded as it is, never rebuilt)."""
+
+    def setup(s):
+        import bpy
+
+        from pose_from_video.video import kb
+
+        _, folder, _ = kb.kb_location(bpy.context, F5)
+        saved = s.folder / "saved_kb"
+        shutil.copytree(folder, saved)
+        (saved / "meta.json").write_text(text)
+        s.scene.pose_from_video.kb_path = str(saved)
+        kb.forget()
+        return "reconstruct", {}
+
+    return setup
+
+
 def _library(make):
     def setup(s):
         library = s.folder / "library"
@@ -546,10 +566,9 @@ CASES = {
         )[-1],
         r"a_file: expected a path for the knowledge-base cache folder, got a file",
     ),
-    "reconstruct: the cache's meta.json a list (was a traceback)": (
-        _cache_meta("[1, 2]"),
-        r"kb_[0-9a-f]+: expected a knowledge base saved by Pose from Video \(a corrupt cache: "
-        r"delete it to rebuild\), got AttributeError",
+    "reconstruct: the scene's saved knowledge base's meta.json a list (was a traceback)": (
+        _saved_meta("[1, 2]"),
+        r"saved_kb/meta\.json: expected a JSON object, got list",
     ),
     # reconstruct
     "reconstruct: markers on one pixel": (
@@ -673,6 +692,18 @@ CASES = {
         _rig_without_hips_photo,
         r"expected a hips or pelvis bone",
     ),
+    "detect_joints: a uniform grey photo": (
+        lambda s: (s.photo(), ("detect_joints", {}))[-1],
+        r"no person found in the image: the image is uniform",
+    ),
+    "detect_joints: the photo no longer an image": (
+        lambda s: (
+            s.photo(),
+            (s.folder / "photo" / "frame_0001.png").write_bytes(b"not a PNG any more"),
+            ("detect_joints", {}),
+        )[-1],
+        r"expected an image OpenCV can read",
+    ),
     "image_click_joints: not in the Clip Editor": (
         lambda s: (s.photo(), ("image_click_joints", {}))[-1],
         r"Start it from the Clip Editor showing the image",
@@ -727,6 +758,21 @@ def test_a_hostile_input_gives_one_report_and_changes_nothing(hostile, name):
             _run(op, kwargs)
 
     assert undo_steps_of(again) == 0
+
+
+def test_a_corrupt_cache_is_rebuilt(hostile):
+    """The preferences' cached knowledge base with its meta.json a list (a traceback once):
+    core refuses the cache as corrupt, so it is rebuilt from the library and Reconstruct goes
+    on; the cache holds a knowledge base again."""
+    import bpy
+
+    from pose_from_video.video import kb
+
+    op, kwargs = _cache_meta("[1, 2]")(hostile)
+    assert getattr(_ops(), op)(**kwargs) == {"FINISHED"}
+    _, folder, _ = kb.kb_location(bpy.context, F5)
+    meta = json.loads((folder / "meta.json").read_text())
+    assert isinstance(meta, dict) and meta["clips"] and meta["inputs_digest"], meta
 
 
 SUCCEEDING = {
