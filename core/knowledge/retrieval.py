@@ -23,7 +23,9 @@ partitioning passes read memory nearly in order. On 77M F5 rows (300 k poses x 2
 builds the tree 1.5x faster (``benchmarks/RESULTS.md``). :meth:`Retriever.kb_rows` converts tree
 rows back to knowledge-base rows; callers never see the tree order.
 :func:`cached_retriever` keeps the built tree as a pickle beside a saved knowledge base, so a later
-session loads it (0.85 s for the full shared data) instead of building it (10-15 s).
+session loads it (0.85 s for the full shared data) instead of building it (10-15 s). A knowledge
+base may come from someone else: the tree is read by an unpickler that resolves only numpy's
+arrays and scipy's ``cKDTree`` (``_TreeUnpickler``), so a hostile file cannot run code.
 
 Video tracks lose joints (occlusion, tracking failure). :func:`query_tracks` picks, frame by
 frame, the largest feature set whose joints are all present and batches the frames per set;
@@ -63,6 +65,38 @@ _CHUNK_ROWS = 1 << 20  # rows per chunk when filling the tree input (40 MB of F5
 _MAX_FEATURE = 1e6  # normalised 2D poses are of order 1 (a tiny height can make them larger)
 # (id(kb), feature set, leafsize) -> (the features array the tree was built from, tree).
 # Holding the array keeps its id unique, so a new kb reusing an old id(kb) is detected.
+# What a saved tree's pickle may name: numpy's array reconstruction (both numpy 1 and 2 module
+# paths, so a cache written by either loads in both) and scipy's tree. Any other global, which a
+# hostile file would use to run code (``os.system``, ``builtins.eval`` ...), is refused.
+_TREE_GLOBALS = frozenset(
+    {
+        ("numpy", "dtype"),
+        ("numpy", "ndarray"),
+        ("numpy._core.numeric", "_frombuffer"),
+        ("numpy.core.numeric", "_frombuffer"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("scipy.spatial._ckdtree", "cKDTree"),
+    }
+)
+
+
+class _TreeUnpickler(pickle.Unpickler):
+    """Reads :meth:`Retriever.save_tree`'s payload and nothing that could run code."""
+
+    def __init__(self, file, name: str):
+        super().__init__(file)
+        self._name = name
+
+    def find_class(self, module: str, name: str):
+        if (module, name) not in _TREE_GLOBALS:
+            raise InputError(
+                f"{self._name}: expected a saved kd-tree (numpy arrays and scipy's cKDTree), got "
+                f"a reference to {module}.{name}"
+            )
+        return super().find_class(module, name)
+
+
 _tree_cache: dict[tuple[int, str, int], tuple[np.ndarray, cKDTree]] = {}
 
 
@@ -414,11 +448,12 @@ class Retriever:
         """A Retriever over ``kb`` using a tree written by :meth:`save_tree`.
 
         The tree must have been built from the same features: its shape, its basis and a sample
-        of 1000 evenly spaced rows are checked. Only load files you wrote (pickle runs code).
+        of 1000 evenly spaced rows are checked. The pickle may hold numpy arrays and a
+        ``cKDTree`` only: InputError on a reference to anything else (no code of the file runs).
         """
         path = Path(path)
         with open(path, "rb") as f:
-            payload = pickle.load(f)
+            payload = _TreeUnpickler(f, path.name).load()
         if not isinstance(payload, dict) or payload.get("format") != TREE_FORMAT:
             raise InputError(f"{path.name}: expected a {TREE_FORMAT!r} file")
         if payload["feature_set"] != feature_set:

@@ -295,6 +295,39 @@ def test_a_dangling_link_in_the_folder_and_a_corrupt_saved_tree(kb):
     assert tree.stat().st_size > 1000
 
 
+class _RunsCode:
+    """A pickle that would run a shell command when unpickled with plain ``pickle.load``."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_a_saved_tree_that_would_run_code_is_refused_and_rebuilt(kb, tmp_path):
+    """A knowledge base from someone else whose tree pickle names os.system: refused by the
+    tree's unpickler (nothing runs), then rebuilt by cached_retriever."""
+    import pickle
+
+    from core.knowledge.retrieval import Retriever
+
+    loaded = load_knowledge_base(kb)
+    cached_retriever(loaded, kb, "F5")
+    (tree,) = kb.glob("tree_F5_*.pkl")
+    marker = tmp_path / "ran"
+    tree.write_bytes(pickle.dumps({"format": _RunsCode(marker)}))
+    with pytest.raises(
+        InputError, match=r"expected a saved kd-tree .*got a reference to \w+\.system"
+    ):
+        Retriever.load_tree(loaded, tree, "F5")
+    again = cached_retriever(load_knowledge_base(kb), kb, "F5")
+    assert not marker.exists()
+    assert again.n_rows == 39 * loaded.n_cameras and tree.stat().st_size > 1000
+
+
 def test_non_finite_features_are_refused_when_the_tree_is_built(kb):
     _npy(kb, "features_F5", lambda a: np.where(np.arange(len(a))[:, None] == 9, np.inf, a))
     loaded = load_knowledge_base(kb)  # the features are mapped, not read, at load
