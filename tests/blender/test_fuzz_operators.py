@@ -23,7 +23,6 @@ more and prints the counts (README.md, "Reliability").
 """
 
 import contextlib
-import importlib.metadata
 import io
 import json
 import time
@@ -52,23 +51,9 @@ from tests.core.fuzz_harness import (
 )
 from tests.core.hostile_data import markers_dict, needs_data, tracks_dict
 
-
-def _bpy_major() -> int:
-    """The major version of the bpy module, read without importing it (conftest.py must set
-    BLENDER_USER_RESOURCES before bpy is imported)."""
-    try:
-        return int(importlib.metadata.version("bpy").split(".")[0])
-    except importlib.metadata.PackageNotFoundError:
-        return 0
-
-
 pytestmark = [
     pytest.mark.usefixtures("addon"),
     needs_data,
-    # Measured 2026-12-17 with bpy 4.5.18: every test of tests/blender passes with this file in
-    # the run, but the process then hangs in Blender's C++ teardown ("Freeing memory after the
-    # leak detector has run"); without this file it exits 0. Not understood yet: 5.x only.
-    pytest.mark.skipif(_bpy_major() < 5, reason="bpy 4.5 hangs at exit after this module"),
 ]
 
 N_FRAMES = 12
