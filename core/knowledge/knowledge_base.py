@@ -42,6 +42,15 @@ FORMAT = "pose_from_video.kb/1"
 _CHUNK_POSES = 2048  # poses per projection chunk (F5 x 252 cameras: 20 MB float32)
 
 
+def check_grid_settings(normalisation: str, fps: float) -> None:
+    """InputError unless ``normalisation`` is one of ``NORMALISATIONS`` and ``fps`` positive (the
+    settings every knowledge base, human or quadruped, is built with)."""
+    if normalisation not in NORMALISATIONS:
+        raise InputError(f"expected a normalisation of {NORMALISATIONS}, got {normalisation!r}")
+    if not fps > 0:
+        raise InputError(f"expected a positive knowledge-base frame rate, got {fps}")
+
+
 @dataclass(frozen=True)
 class KBSettings:
     """Everything that changes the content of a knowledge base (part of its cache key)."""
@@ -56,12 +65,7 @@ class KBSettings:
     normalisation: str = "rms"
 
     def __post_init__(self) -> None:
-        if self.normalisation not in NORMALISATIONS:
-            raise InputError(
-                f"expected a normalisation of {NORMALISATIONS}, got {self.normalisation!r}"
-            )
-        if not self.fps > 0:
-            raise InputError(f"expected a positive knowledge-base frame rate, got {self.fps}")
+        check_grid_settings(self.normalisation, self.fps)
         object.__setattr__(self, "features", tuple(self.features))
         object.__setattr__(self, "exclude", tuple(self.exclude))
 

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..body.projection import NORMALISATIONS, camera_grid
+from ..body.projection import camera_grid
 from ..errors import InputError
-from ..knowledge.knowledge_base import project_features
+from ..knowledge.knowledge_base import check_grid_settings, project_features
 from .clip import DEFAULT_FPS, QuadrupedClip
 from .markers import PRESET_DIR, SOURCE_DIR, MarkerSet, load_marker_set
 from .normalisation import normalise_poses, rotation_z
@@ -63,12 +63,7 @@ class QuadrupedKBSettings:
     marker_set: str = "dog"
 
     def __post_init__(self) -> None:
-        if self.normalisation not in NORMALISATIONS:
-            raise InputError(
-                f"expected a normalisation of {NORMALISATIONS}, got {self.normalisation!r}"
-            )
-        if not self.fps > 0:
-            raise InputError(f"expected a positive knowledge-base frame rate, got {self.fps}")
+        check_grid_settings(self.normalisation, self.fps)
         object.__setattr__(self, "exclude", tuple(self.exclude))
 
 

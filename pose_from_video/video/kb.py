@@ -154,24 +154,36 @@ def quadruped_knowledge_base(
 ) -> QuadrupedKB:
     """The quadruped knowledge base of ``folder``: from memory, else loaded (``dirs`` None) or
     loaded-or-built by core. Thread-safe."""
+
+    def load():
+        if dirs is None:
+            kb, built = load_quadruped_kb(folder), False
+        else:
+            kb, built = load_or_build_quadruped(dirs, folder, settings)
+        return kb, built, kb.meta.get("skipped", [])
+
+    return _remembered(folder, dirs is not None, refresh, load)
+
+
+def _remembered(folder: Path, from_library: bool, refresh: bool, load):
+    """The knowledge base of ``folder`` from memory, else ``load()`` -> (kb, built, skipped
+    files), remembered with its panel status; what a corrupt folder raises past core's checks
+    becomes one line (``_corrupt``). Thread-safe."""
     with _LOCK:
         if not refresh and folder in _LOADED:
             return _LOADED[folder]
         try:
-            if dirs is None:
-                kb, built = load_quadruped_kb(folder), False
-            else:
-                kb, built = load_or_build_quadruped(dirs, folder, settings)
+            kb, built, skipped = load()
         except InputError:
             raise
         except _CORRUPT as e:
-            raise _corrupt(folder, dirs is not None, e) from None
+            raise _corrupt(folder, from_library, e) from None
         _LOADED[folder] = kb
         _STATUS[folder] = {
             "n_poses": int(kb.n_poses),
             "n_clips": len(kb.clips),
             "built": bool(built),
-            "skipped": [list(s) for s in kb.meta.get("skipped", [])],
+            "skipped": [list(s) for s in skipped],
         }
         return kb
 
@@ -201,27 +213,14 @@ def knowledge_base(
     refresh: ask core whether the library changed (rebuilding if so) even when one is in memory.
     Thread-safe; ``progress`` may raise to cancel a build.
     """
-    with _LOCK:
-        if not refresh and folder in _LOADED:
-            return _LOADED[folder]
-        try:
-            if mocap_dirs is None:
-                kb = load_knowledge_base(folder)
-                built, skipped = False, kb.meta.get("skipped", [])
-            else:
-                kb, built, skipped = load_or_build(mocap_dirs, folder, settings, progress=progress)
-        except InputError:
-            raise
-        except _CORRUPT as e:
-            raise _corrupt(folder, mocap_dirs is not None, e) from None
-        _LOADED[folder] = kb
-        _STATUS[folder] = {
-            "n_poses": int(kb.n_poses),
-            "n_clips": len(kb.clips),
-            "built": bool(built),
-            "skipped": [list(s) for s in skipped],
-        }
-        return kb
+
+    def load():
+        if mocap_dirs is None:
+            kb = load_knowledge_base(folder)
+            return kb, False, kb.meta.get("skipped", [])
+        return load_or_build(mocap_dirs, folder, settings, progress=progress)
+
+    return _remembered(folder, mocap_dirs is not None, refresh, load)
 
 
 def status(context: bpy.types.Context) -> str:
