@@ -170,6 +170,28 @@ class Tracks:
         w[np.isnan(self.points[..., 0])] = 0.0
         return w
 
+    def between(self, first: int, end: int) -> "Tracks":
+        """Tracks of frames first..end-1 only, renumbered from 0 (key frames and known frames
+        inside the span kept, the others dropped)."""
+        if not 0 <= first < end <= self.n_frames:
+            raise InputError(
+                f"expected frames first..end-1 with 0 <= first < end <= {self.n_frames}, "
+                f"got {first}..{end - 1}"
+            )
+        known = [i for i, t in enumerate(self.known_frames) if first <= t < end]
+        return Tracks(
+            self.points[first:end],
+            self.joint_names,
+            self.fps,
+            self.image_size,
+            tuple(t - first for t in self.keyframes if first <= t < end),
+            dict(self.meta),
+            tuple(self.known_frames[i] - first for i in known),
+            self.known_positions[known] if known else None,
+            None if self.weights is None else self.weights[first:end],
+            self.marker_set,
+        )
+
     def select(self, joint_names: tuple[str, ...] | list[str]) -> "Tracks":
         """Tracks of ``joint_names`` only, in that order (names must be present in these tracks)."""
         names = tuple(joint_names)

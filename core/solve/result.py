@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..body.projection import camera_axes
 from ..body.skeleton import Motion, Skeleton
 from ..ingest.bvh import bvh_from_motion, write_bvh
 from ..ingest.mocap import motion_yup_from_zup
@@ -43,6 +44,21 @@ class SolveResult:
         tra = np.broadcast_to(self.offsets, self.rotations.shape[:2] + (3,)).copy()
         tra[:, 0] = self.root_trajectory
         return Motion(skel, self.rotations, tra, self.fps, "pose_from_video")
+
+    def projected_px(self, image_size: tuple[int, int]) -> np.ndarray:
+        """The joints (F, J, 2) in the clip's pixels (x right, y down), through the per-frame
+        camera.
+
+        The solver's camera looks from azimuth 0 once the heading is in the root
+        (``root_relative``): image (right, up) = scale * axes(0, elevation) @ p + root px.
+        Agrees with ``residual_px`` to a few hundredths of a pixel (the solver measures it before
+        its last camera refinement).
+        """
+        _, elevation, scale, root_x, root_y = np.asarray(self.camera, dtype=np.float64).T
+        axes = camera_axes(np.zeros_like(elevation), elevation)  # (F, 2, 3)
+        right_up = np.einsum("fjk,fck->fjc", self.root_relative, axes) * scale[:, None, None]
+        right_up += np.stack([root_x, root_y], axis=-1)[:, None, :]
+        return np.stack([right_up[..., 0], image_size[1] - right_up[..., 1]], axis=-1)
 
     def save_bvh(self, path: Path) -> None:
         """Write a BVH file (Y up, metres) atomically."""

@@ -85,10 +85,10 @@ def _solve_motion(kb, tracks, config, progress, neighbours, store) -> SolveResul
     if known is not None:
         cam = anchored_camera(cam, known)
     t2 = time.perf_counter()
-    fit = _FrameFit.start(kb, tracks, config, cam, neighbours, known)
-    _solve_frames(fit, _frames_progress(progress))
-    fitted = neighbours.valid | _known_mask(known, len(neighbours))
-    rot, pos = _blend_gaps(kb, fit.rotations, fit.positions, fitted)
+    fit = FrameFit.start(kb, tracks, config, cam, neighbours, known)
+    solve_frames(fit, _frames_progress(progress))
+    fitted = neighbours.valid | known_mask(known, len(neighbours))
+    rot, pos = blend_gaps(kb, fit.rotations, fit.positions, fitted)
     residual = fit.residual_px
     del fit, neighbours  # the result's arrays replace them
     t3 = time.perf_counter()
@@ -123,7 +123,7 @@ def _frames_progress(progress):
     )
 
 
-def _known_mask(known: KnownPoses | None, m: int) -> np.ndarray:
+def known_mask(known: KnownPoses | None, m: int) -> np.ndarray:
     mask = np.zeros(m, dtype=bool)
     if known is not None:
         mask[known.frames] = True
@@ -131,7 +131,7 @@ def _known_mask(known: KnownPoses | None, m: int) -> np.ndarray:
 
 
 @dataclass(eq=False)
-class _FrameFit:
+class FrameFit:
     """The frame-by-frame fit of one clip of M frames: what it reads and the arrays it fills.
 
     camera is refined in place, frame by frame (heading, root offset, scale); neighbours are
@@ -163,7 +163,7 @@ class _FrameFit:
         camera: VideoCamera,
         neighbours: WindowedNeighbours,
         known: KnownPoses | None,
-    ) -> "_FrameFit":
+    ) -> "FrameFit":
         m, j = tracks.n_frames, len(kb.joint_names)
         return cls(
             kb=kb,
@@ -181,11 +181,13 @@ class _FrameFit:
         )
 
 
-def _solve_frames(fit: _FrameFit, progress=None) -> None:
+def solve_frames(fit: FrameFit, progress=None, span: tuple[int, int] | None = None) -> None:
     """Solve every frame in order (each starts from the two before it), a window of neighbours
     at a time; frames of known poses take the known pose. progress: optional
-    callable(fraction, message) every 10 frames."""
+    callable(fraction, message) every 10 frames. span: (first, end) to solve only frames
+    first..end-1, the others keeping what ``fit`` holds (a re-solve seeds them)."""
     m = len(fit.points)
+    lo, hi = (0, m) if span is None else span
     known_at = {} if fit.known is None else {int(t): i for i, t in enumerate(fit.known.frames)}
     first = fit.neighbours.first_valid
     last_valid = (
@@ -197,6 +199,10 @@ def _solve_frames(fit: _FrameFit, progress=None) -> None:
     for a, nb in fit.neighbours.windows():
         for i in range(len(nb)):
             t = a + i
+            if not lo <= t < hi:
+                if nb.valid[i]:
+                    last_valid = (t, nb.poses[i], nb.cameras[i], nb.weights[i])
+                continue
             if t in known_at:
                 _take_known(fit, t, known_at[t])
             else:
@@ -207,7 +213,7 @@ def _solve_frames(fit: _FrameFit, progress=None) -> None:
                 progress((t + 1) / m, f"frame {t + 1}/{m}")
 
 
-def _take_known(fit: _FrameFit, t: int, i: int) -> None:
+def _take_known(fit: FrameFit, t: int, i: int) -> None:
     """Frame t takes known pose i."""
     q = fit.known.rotations[i]
     fit.rotations[t] = q
@@ -227,7 +233,7 @@ def _frame_neighbours(kb: KnowledgeBase, t: int, last_valid: tuple):
     return p, c, w
 
 
-def _fit_frame(fit: _FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.ndarray) -> None:
+def _fit_frame(fit: FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.ndarray) -> None:
     """Fit frame t's pose to its points from neighbours p, c, w (K,) by Levenberg-Marquardt;
     the refined heading, offset and scale become part of this frame's camera."""
     config, cam = fit.config, fit.camera
@@ -252,7 +258,7 @@ def _fit_frame(fit: _FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.ndarr
     fit.residual_px[t] = _residual_px(cam, t, xyz[0], fit.feature_idx, fit.points[t])
 
 
-def _frame_problem(fit: _FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.ndarray):
+def _frame_problem(fit: FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.ndarray):
     """Frame t's energy (eq. 4.7 / 5.8) over the local model of its neighbours, and the two
     previous results in this frame's view (None on the first frames) for the LM start."""
     kb, config, cam = fit.kb, fit.config, fit.camera
@@ -300,7 +306,7 @@ def _frame_problem(fit: _FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.n
     return problem, prev1, prev2
 
 
-def _previous_in_view(fit: _FrameFit, t: int, reference: np.ndarray):
+def _previous_in_view(fit: FrameFit, t: int, reference: np.ndarray):
     """The results of frames t-1 and t-2 turned into frame t's view: rotations (J, 4) of both,
     aligned to ``reference`` (from frame 2 on), and positions (J, 3) of t-1 (from frame 1)."""
     az = fit.camera.azimuth
@@ -357,7 +363,7 @@ def _start(problem: FrameProblem, prev1, prev2, warm_start: str) -> np.ndarray:
     return x[int(np.argmin(np.einsum("br,br->b", r, r)))]
 
 
-def _blend_gaps(kb, rot: np.ndarray, pos: np.ndarray, valid: np.ndarray):
+def blend_gaps(kb, rot: np.ndarray, pos: np.ndarray, valid: np.ndarray):
     """Cross-fade each inner gap (frames without tracks) from the online bridge, which joins the
     frame before the gap smoothly, to an interpolation towards the frame after it, so the motion
     is continuous at both ends. rot (F, J, 4), pos (F, J, 3), changed in place and returned."""
@@ -397,16 +403,7 @@ def _assemble(kb, tracks, config, cam, rot, pos, res_px) -> SolveResult:
     world_rot[:, 0] = quat.multiply(heading, rot[:, 0])
     world_rot = quat.canonical_hemisphere(world_rot, axis=0)
     root_relative = quat.rotate(heading[:, None, :], pos)
-    el = float(np.median(cam.elevation))
-    axes = camera_axes(0.0, el)
-    view = view_direction(0.0, el)
-    w, h = tracks.image_size
-    focal = config.focal_px or 1.2 * w
-    scale = gaussian_filter1d(cam.scale, 6.0, mode="nearest")
-    depth = focal / scale
-    lateral = (cam.root_px - np.array([0.5 * w, 0.5 * h])) / scale[:, None]
-    root = lateral @ axes + (depth - depth[0])[:, None] * view
-    root = gaussian_filter1d(root, 1.0, axis=0, mode="nearest")
+    root = root_path(cam.as_array(), tracks.image_size, config.focal_px)
     world = root_relative + root[:, None, :]
     feet = [
         kb.joint_names.index(n)
@@ -432,3 +429,22 @@ def _assemble(kb, tracks, config, cam, rot, pos, res_px) -> SolveResult:
         camera=cam.as_array(),
         seconds={},
     )
+
+
+def root_path(
+    camera: np.ndarray, image_size: tuple[int, int], focal_px: float | None
+) -> np.ndarray:
+    """The root's path (F, 3) metres, before the ground is found, from a solve's camera (F, 5)
+    (azimuth, elevation, scale, root x, root y): across the image from the root's image
+    position, along the view from the scale change (depth = focal / scale, relative to the
+    first frame). focal_px None: 1.2 x the image width."""
+    el = float(np.median(camera[:, 1]))
+    axes = camera_axes(0.0, el)
+    view = view_direction(0.0, el)
+    w, h = image_size
+    focal = focal_px or 1.2 * w
+    scale = gaussian_filter1d(camera[:, 2], 6.0, mode="nearest")
+    depth = focal / scale
+    lateral = (camera[:, 3:5] - np.array([0.5 * w, 0.5 * h])) / scale[:, None]
+    root = lateral @ axes + (depth - depth[0])[:, None] * view
+    return gaussian_filter1d(root, 1.0, axis=0, mode="nearest")

@@ -17,7 +17,6 @@ import numpy as np
 
 from ...core import checks
 from ...core.body.canonical import CANONICAL_JOINTS, canonical_rest_skeleton
-from ...core.body.projection import camera_axes
 from ...core.errors import InputError
 from ...core.formats.marker_sets import marker_names
 from ...core.formats.tracks import Tracks
@@ -693,15 +692,6 @@ def _clip_size(clip: bpy.types.MovieClip) -> tuple[int, int]:
 
 
 def projected_px_from_result(result: SolveResult, image_size: tuple[int, int]) -> np.ndarray:
-    """The result's joints (F, J, 2) in the clip's pixels (y down), through its per-frame camera.
-
-    The solver's camera looks from azimuth 0 once the heading is in the root
-    (``SolveResult.root_relative``): image (right, up) = scale * axes(0, elevation) @ p + root.
-    Agrees with ``residual_px`` to a few hundredths of a pixel (the solver measures it before its
-    last camera refinement); good enough to draw, not to measure.
-    """
-    _, elevation, scale, root_x, root_y = np.asarray(result.camera, dtype=np.float64).T
-    axes = camera_axes(np.zeros_like(elevation), elevation)  # (F, 2, 3)
-    right_up = np.einsum("fjk,fck->fjc", result.root_relative, axes) * scale[:, None, None]
-    right_up += np.stack([root_x, root_y], axis=-1)[:, None, :]
-    return np.stack([right_up[..., 0], image_size[1] - right_up[..., 1]], axis=-1)
+    """The result's joints (F, J, 2) in the clip's pixels (y down): ``SolveResult.projected_px``;
+    good enough to draw, not to measure."""
+    return result.projected_px(image_size)

@@ -1,0 +1,221 @@
+"""Re-solve around a frame (issue 14): after a marker is moved on one frame, only a window of
+frames around it is solved again and merged into the existing result.
+
+:func:`resolve_window` runs the video solve's own machinery (``windows.retrieve_windows``, the
+frame-by-frame fit of ``video``) on the frames of the window. It is seeded from the existing
+result: the camera is the result's (per frame, as refined by its solve), the two frames before
+the window start the smoothness terms, and the frames after it close the gaps bridged inside
+it. The retrieval reads ``config.window`` frames more on each side, so the OLNG sees the same
+runs of neighbours at the window's edges as the whole-clip solve. The new motion is cross-faded
+into the old one over ``blend`` frames at each edge inside the window (rotations by quaternion
+slerp, positions by forward kinematics of the blended rotations, the root path by the blended
+camera), so nothing jumps. Frames outside the window are the old result's, bit for bit.
+"""
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from .. import checks
+from ..body import quaternion as quat
+from ..body.skeleton import forward_kinematics_positions
+from ..errors import InputError
+from ..formats.tracks import Tracks
+from ..knowledge.knowledge_base import KnowledgeBase
+from .camera import VideoCamera
+from .config import SolverConfig, load_solver_config
+from .known_poses import known_poses_from_tracks
+from .neighbours import heading_quat
+from .result import SolveResult
+from .video import FrameFit, blend_gaps, known_mask, root_path, solve_frames
+from .windows import retrieve_windows, window_frames, window_store
+
+DEFAULT_WINDOW = 60
+"""Frames re-solved around the current one (clipped to the clip)."""
+DEFAULT_BLEND = 8
+"""Frames at each inner edge of the window over which the new motion fades into the old
+(tests/core/test_resolve.py measures the step at the edges against the old motion's)."""
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def window_span(n_frames: int, frame: int, window: int = DEFAULT_WINDOW) -> tuple[int, int]:
+    """(first, end) of the ``window`` frames centred on ``frame``, shifted to lie inside a clip
+    of ``n_frames`` frames (all of it if shorter)."""
+    first = max(0, min(frame - window // 2, n_frames - window))
+    return first, min(n_frames, first + window)
+
+
+def fade_weights(first: int, end: int, n_frames: int, blend: int) -> np.ndarray:
+    """(end - first,) weights of the new motion in frames first..end-1: rising from 0 to 1 over
+    ``blend`` frames after an inner start, falling over ``blend`` frames before an inner end
+    (raised cosine, never 0 or 1 inside a fade); 1 at an edge that is the clip's own."""
+    n = end - first
+    blend = min(blend, max((n - 1) // 2, 0))
+    w = np.ones(n)
+    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(1, blend + 1) / (blend + 1))
+    if first > 0 and blend:
+        w[:blend] = np.minimum(w[:blend], ramp)
+    if end < n_frames and blend:
+        w[n - blend :] = np.minimum(w[n - blend :], ramp[::-1])
+    return w
+
+
+def resolve_window(
+    kb: KnowledgeBase,
+    tracks: Tracks,
+    result: SolveResult,
+    frame: int,
+    config: SolverConfig | None = None,
+    window: int = DEFAULT_WINDOW,
+    blend: int = DEFAULT_BLEND,
+) -> SolveResult:
+    """The result with the frames around ``frame`` solved again from ``tracks``.
+
+    Parameters
+    ----------
+    kb : the knowledge base the result was solved with.
+    tracks : the clip's tracks now (M frames; e.g. with a marker moved on ``frame``).
+    result : the existing solve of the clip's M frames (``solve_motion``'s, or one of these).
+    frame : the 0-based frame to re-solve around.
+    config : the solver settings (default: the pfv preset); use the result's own.
+    window : frames re-solved, ``window_span(M, frame, window)``.
+    blend : frames of cross-fade at each inner edge of the window (``fade_weights``).
+
+    Returns
+    -------
+    A new SolveResult: frames outside the window as in ``result`` (the same values), inside
+    them the new solve faded into the old; ``seconds`` of the re-solve.
+    """
+    t0 = time.perf_counter()
+    config = config or load_solver_config("pfv")
+    m = _check(kb, tracks, result, frame, window, blend)
+    first, end = window_span(m, frame, window)
+    pad = config.window if config.use_olng else 0
+    lo, hi = max(0, first - pad), min(m, end + pad)
+    sub = tracks.between(lo, hi)
+    config = replace(config, stream_frames=window_frames(config, kb.n_poses * kb.n_cameras))
+    with window_store(sub.n_frames, config.stream_frames) as store:
+        neighbours = retrieve_windows(kb, sub, config, store)
+        t1 = time.perf_counter()
+        known = known_poses_from_tracks(kb, sub)
+        cam = _camera(result.camera[lo:hi])
+        fit = FrameFit.start(kb, sub, config, cam, neighbours, known)
+        turn = _world_turn(kb, tracks)
+        span = (first - lo, end - lo)
+        _seed(fit, result, lo, hi, span, turn)
+        solve_frames(fit, span=span)
+        fitted = neighbours.valid | known_mask(known, len(neighbours))
+        fitted[: span[0]] = fitted[span[1] :] = True  # the old result's frames
+        rot, _ = blend_gaps(kb, fit.rotations, fit.positions, fitted)
+    new_camera = fit.camera.as_array()[span[0] : span[1]]
+    inner = rot[span[0] : span[1]]
+    merged = _merge(kb, tracks, config, result, (first, end), inner, new_camera, turn, blend)
+    seconds = {"retrieval": t1 - t0, "solve": time.perf_counter() - t1}
+    seconds["total"] = time.perf_counter() - t0
+    return replace(merged, seconds=seconds)
+
+
+def _check(kb, tracks, result, frame, window, blend) -> int:
+    """The clip's frame count M after checking the arguments (InputError naming the bad one)."""
+    m = tracks.n_frames
+    if len(result.rotations) != m:
+        raise InputError(
+            f"expected a result of the tracks' {m} frames to re-solve, got {len(result.rotations)}"
+        )
+    if tuple(result.joint_names) != tuple(kb.joint_names):
+        raise InputError(
+            f"expected a result on the knowledge base's joints {list(kb.joint_names)}, got "
+            f"{list(result.joint_names)}"
+        )
+    checks.bounded_int(frame, "the frame to re-solve around", 0, m - 1)
+    checks.bounded_int(window, "the re-solve window (frames)", 1, checks.MAX_FRAMES)
+    checks.bounded_int(blend, "the re-solve blend (frames)", 0, checks.MAX_FRAMES)
+    return m
+
+
+def _camera(camera: np.ndarray) -> VideoCamera:
+    """The result's per-frame camera (n, 5) as a VideoCamera of copies (the fit refines it)."""
+    c = np.array(camera, dtype=np.float64)
+    return VideoCamera(c[:, 0].copy(), c[:, 1].copy(), c[:, 2].copy(), c[:, 3:5].copy())
+
+
+def _world_turn(kb: KnowledgeBase, tracks: Tracks) -> np.ndarray:
+    """(4,) the turn about the vertical from the solver's world (camera at azimuth 0) into the
+    known poses' world (``known_poses.to_user_world``); identity without known poses."""
+    known = known_poses_from_tracks(kb, tracks)
+    angle = 0.0 if known is None else np.radians(known.world_azimuth)
+    return quat.from_axis_angle(_Z, np.array(angle))
+
+
+def _seed(fit: FrameFit, result: SolveResult, lo: int, hi: int, span, turn) -> None:
+    """The old result's frames lo..hi-1 outside ``span`` into ``fit``, in each frame's view
+    (root-relative, the camera's heading taken out of the root), as the solve holds them."""
+    az = result.camera[lo:hi, 0]
+    rot = np.array(result.rotations[lo:hi])
+    rot[:, 0] = quat.multiply(heading_quat(az), quat.multiply(quat.conjugate(turn), rot[:, 0]))
+    pos = quat.rotate(heading_quat(az)[:, None, :], result.root_relative[lo:hi])
+    outside = np.ones(hi - lo, dtype=bool)
+    outside[span[0] : span[1]] = False
+    fit.rotations[outside] = rot[outside]
+    fit.positions[outside] = pos[outside]
+
+
+def _merge(kb, tracks, config, result, window, rot_view, new_camera, turn, blend) -> SolveResult:
+    """The result with frames window[0]..window[1]-1 replaced by the new solve, faded in.
+
+    rot_view (n, J, 4): the new rotations in each frame's view; new_camera (n, 5): its camera.
+    The camera is blended (the azimuth the short way round), the rotations slerped from the
+    old ones, positions follow by forward kinematics and the root path by the blended camera's
+    change of ``video.root_path``.
+    """
+    first, end = window
+    w = fade_weights(first, end, len(result.rotations), blend)
+    camera = np.array(result.camera)
+    step = new_camera - camera[first:end]
+    step[:, 0] = (step[:, 0] + 180.0) % 360.0 - 180.0
+    camera[first:end] += w[:, None] * step
+    camera[first:end, 0] %= 360.0
+    new = np.array(rot_view)
+    new[:, 0] = quat.multiply(heading_quat(-new_camera[:, 0]), new[:, 0])
+    old = np.array(result.rotations[first:end])
+    old[:, 0] = quat.multiply(quat.conjugate(turn), old[:, 0])  # the solver's world
+    local = quat.slerp(old, new, np.broadcast_to(w[:, None], old.shape[:2]))  # old's sign
+    tra = np.broadcast_to(np.asarray(kb.offsets), local.shape[:-1] + (3,)).copy()
+    tra[:, 0] = 0.0
+    rel = forward_kinematics_positions(kb.parents, local, tra)
+    unyaw = quat.conjugate(heading_quat(np.degrees(quat.yaw_about_z(local[:, 0]))))
+    size, focal = tracks.image_size, config.focal_px
+    moved = root_path(camera, size, focal) - root_path(result.camera, size, focal)
+    root = np.array(result.root_trajectory)
+    root[first:end] += quat.rotate(turn, moved[first:end])
+    rotations = np.array(result.rotations)
+    rotations[first:end] = local
+    rotations[first:end, 0] = quat.multiply(turn, local[:, 0])
+    out = {
+        "rotations": rotations,
+        "root_relative": np.array(result.root_relative),
+        "normalised": np.array(result.normalised),
+        "positions": np.array(result.positions),
+        "root_trajectory": root,
+        "camera": camera,
+        "residual_px": np.array(result.residual_px),
+    }
+    out["root_relative"][first:end] = rel
+    out["normalised"][first:end] = quat.rotate(unyaw[:, None, :], rel)
+    out["positions"][first:end] = quat.rotate(turn, rel) + root[first:end, None, :]
+    merged = replace(result, **out)
+    out["residual_px"][first:end] = _residuals(kb, tracks, merged, first, end)
+    return merged
+
+
+def _residuals(kb, tracks: Tracks, result: SolveResult, first: int, end: int) -> np.ndarray:
+    """(end - first,) mean pixel distance of each frame's tracked points from the result's
+    projected joints; NaN where nothing is tracked."""
+    px = result.projected_px(tracks.image_size)[first:end][:, kb.joint_indices(tracks.joint_names)]
+    pts = tracks.points[first:end]
+    err = np.linalg.norm(px - pts, axis=-1)  # NaN where a point is missing
+    seen = np.isfinite(err)
+    with np.errstate(invalid="ignore"):
+        return np.where(seen.any(axis=1), np.nansum(err, axis=1) / seen.sum(axis=1), np.nan)
