@@ -400,3 +400,78 @@ def positions_from_armature(
     finally:
         scene.frame_set(before[0], subframe=before[1])
     return out
+
+
+def rekey_result(obj: bpy.types.Object, result: SolveResult, first: int, end: int) -> None:
+    """Set the keys of result frames first..end-1 on a result armature's action from ``result``
+    (a re-solve of the stored one), store ``result`` on the object; the other keys stay.
+
+    InputError, before anything is changed, when the action is not the result's own (no
+    assigned slot, a bone's channel or a window frame's key missing). Quaternion keys keep the
+    sign of the keys they replace, so the curves stay continuous into the unchanged frames.
+    """
+    names = list(result.joint_names)
+    frames = residual_frames(obj)[0][first:end]
+    curves = _result_curves(obj, names, frames)
+    heads = rest_heads_from_offsets(result.parents, result.offsets)
+    quats, location = pose_from_canonical(
+        result.rotations[first:end],
+        result.root_trajectory[first:end],
+        bone_rest_rotations(obj.data, names),
+        heads[0],
+    )
+    for j, name in enumerate(names):
+        rot = curves[name, "rotation_quaternion"]
+        old = np.stack([co[idx, 1] for _, co, idx in rot], axis=-1)
+        sign = np.where(np.sum(old * quats[:, j], axis=-1) < 0, -1.0, 1.0)
+        for i, (fcurve, co, idx) in enumerate(rot):
+            _set_keys(fcurve, co, idx, sign * quats[:, j, i])
+        if j == 0:
+            for i, (fcurve, co, idx) in enumerate(curves[name, "location"]):
+                _set_keys(fcurve, co, idx, location[:, i])
+    summary = result_summary(obj)
+    summary.pop("mean_residual_px", None)  # the new result's
+    _store_result(obj, result, residual_frames(obj)[0], summary)
+
+
+def _result_curves(obj: bpy.types.Object, names: list[str], frames: np.ndarray) -> dict:
+    """(bone, "rotation_quaternion" | "location") -> [(fcurve, keys (n, 2), indices of
+    ``frames``' keys)] per component, from the action's channels of the object's slot."""
+    what = f"object {obj.name!r}'s action"
+    ad = obj.animation_data
+    action = None if ad is None else ad.action
+    if action is None or ad.action_slot is None or not action.layers:
+        raise InputError(f"expected {what} to be the result's own keyed action, got none")
+    bag = action.layers[0].strips[0].channelbag(ad.action_slot) if action.layers[0].strips else None
+    if bag is None:
+        raise InputError(f"expected {what} keyed in its slot, got no channels")
+    out = {}
+    for j, name in enumerate(names):
+        path = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
+        props = (("rotation_quaternion", 4),) + ((("location", 3),) if j == 0 else ())
+        for prop, n in props:
+            out[name, prop] = [_keys_at(bag, f"{path}.{prop}", i, frames, what) for i in range(n)]
+    return out
+
+
+def _keys_at(bag, data_path: str, index: int, frames: np.ndarray, what: str):
+    fcurve = bag.fcurves.find(data_path, index=index)
+    if fcurve is None:
+        raise InputError(f"expected {what} to have the channel {data_path}[{index}], got none")
+    co = np.empty(2 * len(fcurve.keyframe_points), np.float32)
+    fcurve.keyframe_points.foreach_get("co", co)
+    co = co.reshape(-1, 2)
+    idx = np.searchsorted(co[:, 0], frames - 1e-3)
+    found = (idx < len(co)) & (np.abs(co[np.minimum(idx, len(co) - 1), 0] - frames) < 1e-3)
+    if not found.all():
+        missing = float(frames[np.flatnonzero(~found)[0]])
+        raise InputError(
+            f"expected {what} to have a key of {data_path}[{index}] on frame {missing:g}, got none"
+        )
+    return fcurve, co, idx
+
+
+def _set_keys(fcurve, co: np.ndarray, idx: np.ndarray, values: np.ndarray) -> None:
+    co[idx, 1] = values
+    fcurve.keyframe_points.foreach_set("co", co.ravel())
+    fcurve.update()

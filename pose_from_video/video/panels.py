@@ -79,6 +79,7 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
 
         col = layout.column(align=True)
         col.operator("pose_from_video.reconstruct", icon="ARMATURE_DATA")
+        col.operator("pose_from_video.resolve_around_frame", icon="FILE_REFRESH")
         col.operator("pose_from_video.build_kb", icon="FILE_REFRESH")
 
 

@@ -11,13 +11,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
-from bpy.props import EnumProperty
+import numpy as np
+from bpy.props import EnumProperty, IntProperty
 
 from ...core.body.canonical import CANONICAL_JOINTS
 from ...core.errors import InputError
 from ...core.formats.tracks import Tracks
 from ...core.knowledge.knowledge_base import KBSettings
 from ...core.solve.config import SolverConfig, load_solver_config
+from ...core.solve.resolve import DEFAULT_WINDOW, resolve_window, window_span
 from ...core.solve.result import SolveResult
 from ...core.solve.video import solve_motion
 from .. import armature, preferences
@@ -226,4 +228,111 @@ class POSE_FROM_VIDEO_OT_resolve(_SolveOperator, bpy.types.Operator):
         return solve_request(context, source_clip(context.active_object), preset=self.preset)
 
 
-CLASSES = (POSE_FROM_VIDEO_OT_reconstruct, POSE_FROM_VIDEO_OT_resolve)
+@dataclass
+class WindowRequest:
+    """A re-solve around one frame of a result armature, read on the main thread."""
+
+    request: SolveRequest
+    result: SolveResult
+    object_name: str
+    frame: int
+    window: int
+
+    def run(self, progress: Progress | None = None) -> SolveResult:
+        dirs, folder, settings = self.request.kb_location
+        knowledge = kb.knowledge_base(dirs, folder, settings, progress=scaled(progress, 0.0, 0.5))
+        r = self.request
+        return resolve_window(knowledge, r.tracks, self.result, self.frame, r.config, self.window)
+
+
+def window_request(context: bpy.types.Context, window: int) -> WindowRequest:
+    """The re-solve of the clip's result armature around the scene's current frame; InputError
+    when there is no clip, no result armature linked to it, the frame is outside the clip, the
+    clip's markers are not a person's or the result is not of this clip's frames."""
+    clip = clip_from_context(context)
+    if clip is None:
+        raise InputError("expected an open Movie Clip to re-solve, got none")
+    obj = bridge.result_for_clip(context.scene, clip, context.active_object)
+    if obj is None or not armature.is_result_armature(obj):
+        raise InputError(
+            f"expected a result armature of clip {clip.name!r} (made by Reconstruct Motion), "
+            "got none"
+        )
+    frame = bridge.clip_frame_index(clip, context.scene.frame_current)
+    n = clip.frame_duration
+    if not 0 <= frame < n:
+        raise InputError(
+            f"expected the current frame within clip {clip.name!r}'s frames "
+            f"{bridge.scene_frame_of(clip, 0)}-{bridge.scene_frame_of(clip, n - 1)}, got "
+            f"{context.scene.frame_current}"
+        )
+    summary = armature.result_summary(obj)
+    request = solve_request(context, clip, preset=summary.get("preset"))
+    if not isinstance(request, SolveRequest):
+        raise InputError(f"expected human joint markers to re-solve, got {clip.name!r}'s")
+    result = armature.result_from_armature(obj)
+    if len(result.rotations) != request.tracks.n_frames:
+        raise InputError(
+            f"expected result {obj.name!r} of clip {clip.name!r}'s {request.tracks.n_frames} "
+            f"frames, got {len(result.rotations)} (reconstruct the clip again)"
+        )
+    return WindowRequest(request, result, obj.name, frame, window)
+
+
+class POSE_FROM_VIDEO_OT_resolve_around_frame(JobOperator, bpy.types.Operator):
+    """Solve the frames around the current one again from the clip's markers (after fixing a
+    marker) and re-key only those frames of the clip's result armature"""
+
+    bl_idname = "pose_from_video.resolve_around_frame"
+    bl_label = "Re-solve Around Frame"
+    bl_options = {"REGISTER", "UNDO"}
+
+    window: IntProperty(
+        name="Window",
+        description="Frames solved again around the current frame (clipped to the clip)",
+        default=DEFAULT_WINDOW,
+        min=3,
+        soft_max=600,
+    )
+    _request = None  # the WindowRequest being run
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        clip = clip_from_context(context)
+        if clip is None:
+            cls.poll_message_set("Open a Movie Clip in the Clip Editor (or set the scene's clip)")
+            return False
+        if bridge.result_for_clip(context.scene, clip, context.active_object) is None:
+            cls.poll_message_set("Reconstruct Motion first: the clip has no result armature")
+            return False
+        return kb.poll_kb(cls, context)
+
+    def prepare(self, context: bpy.types.Context) -> Callable[[Progress], object]:
+        self._request = window_request(context, self.window)
+        return self._request.run
+
+    def finish(self, context: bpy.types.Context, result: SolveResult) -> set[str]:
+        request = self._request
+        obj = bpy.data.objects.get(request.object_name)
+        if obj is None or not armature.is_result_armature(obj):
+            raise InputError(f"expected result armature {request.object_name!r}, got none")
+        first, end = window_span(len(result.rotations), request.frame, request.window)
+        armature.rekey_result(obj, result, first, end)
+        tracks = request.request.tracks
+        bridge.store_projection(obj, bridge.projected_px_from_result(result, tracks.image_size))
+        clip = bpy.data.movieclips.get(request.request.clip_name)
+        shown = (bridge.scene_frame_of(clip, first), bridge.scene_frame_of(clip, end - 1))
+        self.report(
+            {"INFO"},
+            f"'{obj.name}': frames {shown[0]}-{shown[1]} re-solved in "
+            f"{1000 * result.seconds['total']:.0f} ms, mean residual "
+            f"{float(np.nanmean(result.residual_px[first:end])):.1f} px there",
+        )
+        return {"FINISHED"}
+
+
+CLASSES = (
+    POSE_FROM_VIDEO_OT_reconstruct,
+    POSE_FROM_VIDEO_OT_resolve,
+    POSE_FROM_VIDEO_OT_resolve_around_frame,
+)

@@ -341,6 +341,19 @@ def _resolve_coincident(s):
     return "resolve", {"preset": "ch4"}
 
 
+def _around_frame(change):
+    """Re-solve Around Frame on a result linked to the clip, after ``change(s)``."""
+
+    def setup(s):
+        from pose_from_video.video import bridge
+
+        bridge.link_result(s.result(), s.clip)
+        change(s)
+        return "resolve_around_frame", {}
+
+    return setup
+
+
 def _known_pose_of(rig_maker, text=None):
     def setup(s):
         import bpy
@@ -717,7 +730,47 @@ CASES = {
         _resolve_coincident,
         r"frame 0: expected its 5 visible points spanning at least 1 px",
     ),
+    "resolve_around_frame: no result armature linked to the clip": (
+        lambda s: (s.result(), ("resolve_around_frame", {}))[-1],
+        r"Reconstruct Motion first: the clip has no result armature",
+    ),
+    "resolve_around_frame: the current frame after the clip": (
+        _around_frame(lambda s: s.scene.frame_set(N_FRAMES + 5)),
+        rf"expected the current frame within clip 'frame_0001.png'\'s frames 1-{N_FRAMES}, "
+        rf"got {N_FRAMES + 5}",
+    ),
+    "resolve_around_frame: the current frame before the clip": (
+        _around_frame(lambda s: s.scene.frame_set(-3)),
+        r"expected the current frame within clip .* got -3",
+    ),
+    "resolve_around_frame: no knowledge base (no MoCap library)": (
+        _around_frame(lambda s: setattr(_prefs(), "mocap_dirs", "")),
+        r"poll\(\) expected a MoCap library folder in the add-on.s preferences, got none",
+    ),
+    "resolve_around_frame: markers on one pixel": (
+        _around_frame(lambda s: s.coincident_markers()),
+        r"frame 0: expected its 5 visible points spanning at least 1 px",
+    ),
+    "resolve_around_frame: the stored result cut short": (
+        _around_frame(lambda s: _cut_stored(s)),
+        r"expected object 'Result' property 'pose_from_video_result' 'rotations' of shape "
+        r"\(2, 19, 4\), got \(30, 19, 4\)",
+    ),
 }
+
+
+def _cut_stored(s) -> None:
+    import bpy
+
+    from pose_from_video import armature
+
+    obj = bpy.context.view_layer.objects.active
+    stored = obj[armature.ARRAYS_KEY]
+    shapes = stored["shapes"].to_dict()
+    shapes["positions"] = [2] + list(shapes["positions"][1:])
+    stored["positions"] = list(stored["positions"])[: int(np.prod(shapes["positions"]))]
+    stored["shapes"] = shapes
+
 
 # The scene settings a case may change: put back after each.
 _PREFS = ("mocap_dirs", "kb_cache_dir")
