@@ -136,6 +136,7 @@ def _synth(args: argparse.Namespace) -> int:
         scale=args.scale,
         image_size=tuple(args.image_size),
         model=args.model,
+        distance=args.distance,
         noise_px=args.noise,
         drop_rate=args.drop,
         fps=args.fps,
@@ -628,7 +629,17 @@ def _add_synth(commands: argparse._SubParsersAction) -> None:
     s.add_argument("--drop", type=float, default=0.0, help="probability a point is missing")
     s.add_argument("--scale", type=float, default=None, help="pixels per metre (default: fit)")
     s.add_argument("--image-size", type=int, nargs=2, default=[1280, 720])
-    s.add_argument("--model", default="orthographic", choices=["orthographic", "weak_perspective"])
+    s.add_argument(
+        "--model",
+        default="orthographic",
+        choices=["orthographic", "weak_perspective", "perspective"],
+    )
+    s.add_argument(
+        "--distance",
+        type=float,
+        default=6.0,
+        help="(weak) perspective: camera distance from the clip's mean root, metres (6)",
+    )
     s.add_argument(
         "--joints",
         nargs="+",

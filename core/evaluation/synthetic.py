@@ -17,7 +17,7 @@ from ..errors import InputError
 from ..formats.tracks import Tracks
 
 F5 = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
-MODELS = ("orthographic", "weak_perspective")
+MODELS = ("orthographic", "weak_perspective", "perspective")
 FILL = 0.7  # share of the image the clip's extent fills when the scale is fitted
 
 
@@ -63,6 +63,33 @@ def project_pose(
     return np.stack([c[0] + s * right_up[..., 0], c[1] - s * right_up[..., 1]], axis=-1)
 
 
+def project_perspective(
+    positions: np.ndarray,
+    azimuth_deg: float,
+    elevation_deg: float,
+    focal_px: float,
+    distance: float,
+    centre: Sequence[float],
+) -> np.ndarray:
+    """Pinhole projection of 3D points (..., n_joints, 3) metres, Z up, to pixels (..., n_joints,
+    2), x right, y down: a camera ``distance`` metres from the origin against the view direction
+    of (azimuth, elevation) degrees, focal length ``focal_px`` pixels, principal point
+    ``centre``. InputError for a point within 5 % of ``distance`` of the camera plane or behind.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    if not (np.isfinite(distance) and distance > 0):
+        raise InputError(f"expected a positive camera distance (metres), got {distance}")
+    depth = distance + p @ view_direction(azimuth_deg, elevation_deg)
+    if np.any(depth <= 0.05 * distance):
+        raise InputError(
+            f"expected the figure in front of the camera, got a joint at depth {depth.min():.3f} m "
+            f"with the camera {distance} m away"
+        )
+    right_up = p @ camera_axes(azimuth_deg, elevation_deg).T * (focal_px / depth)[..., None]
+    c = np.asarray(centre, dtype=np.float64)
+    return np.stack([c[0] + right_up[..., 0], c[1] - right_up[..., 1]], axis=-1)
+
+
 def random_cameras(
     n: int,
     rng: np.random.Generator,
@@ -101,10 +128,12 @@ class SyntheticConfig:
         extent of the whole figure over the clip fills 70% of the image height (or of the width,
         if that is the tighter fit).
     image_size : (width, height) pixels; the principal point is the image centre.
-    model : "orthographic" (one scale) or "weak_perspective" (per-frame scale
-        ``f / depth``, with ``f = scale * distance`` and depth the root's distance from a camera
-        placed ``distance`` metres in front of the clip's mean root along the view direction).
-    distance : camera distance in metres for weak perspective.
+    model : "orthographic" (one scale), "weak_perspective" (per-frame scale ``f / depth``,
+        with ``f = scale * distance`` and depth the root's distance from a camera placed
+        ``distance`` metres in front of the clip's mean root along the view direction) or
+        "perspective" (a pinhole camera at the same place with the same f: every joint at its
+        own depth, ``f * (right, up) / depth``).
+    distance : camera distance in metres for (weak) perspective.
     noise_px : standard deviation of Gaussian pixel noise added to each coordinate, pixels.
     drop_rate : probability that a point is missing (NaN), independently per point.
     occlusions : (joint name, first_frame, last_frame) spans, 0-based and inclusive, set to NaN.
@@ -163,11 +192,21 @@ def synthesize_tracks(
     if scale is None:
         scale = _fitted_scale(centred, az, el, width, height)
     frame_scale: float | np.ndarray = scale
-    if config.model == "weak_perspective":
+    if config.model in ("weak_perspective", "perspective"):
         frame_scale = _weak_perspective_scale(centred[:, root], scale, config.distance, az, el)
 
     sel = [names.index(x) for x in config.joints]
-    pixels = project_pose(centred[:, sel], az, el, frame_scale, (width / 2, height / 2))
+    if config.model == "perspective":
+        pixels = project_perspective(
+            centred[:, sel],
+            az,
+            el,
+            scale * config.distance,
+            config.distance,
+            (width / 2, height / 2),
+        )
+    else:
+        pixels = project_pose(centred[:, sel], az, el, frame_scale, (width / 2, height / 2))
     pixels = _degrade(pixels, config, rng)
     meta = {
         "source": "synthetic",
@@ -191,8 +230,9 @@ def _camera_meta(
         "centre": [size[0] / 2, size[1] / 2],
         "origin": origin.tolist(),
     }
-    if config.model == "weak_perspective":
+    if config.model in ("weak_perspective", "perspective"):
         camera["distance"] = float(config.distance)
+        camera["focal_px"] = float(scale * config.distance)
     return camera
 
 

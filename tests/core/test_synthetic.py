@@ -170,8 +170,8 @@ def test_bad_inputs_are_rejected():
         synthesize_tracks(POSE[None], F5)
     with pytest.raises(InputError, match=r"expected tracked joints of .*got \['nose'\]"):
         synthesize_tracks(POSE[None], NAMES, SyntheticConfig(joints=("head", "nose")))
-    with pytest.raises(InputError, match=r"expected a model of .*got 'perspective'"):
-        synthesize_tracks(POSE[None], NAMES, SyntheticConfig(model="perspective"))
+    with pytest.raises(InputError, match=r"expected a model of .*got 'fisheye'"):
+        synthesize_tracks(POSE[None], NAMES, SyntheticConfig(model="fisheye"))
     with pytest.raises(InputError, match=r"expected drop_rate in \[0, 1\], got 1.5"):
         synthesize_tracks(POSE[None], NAMES, SyntheticConfig(drop_rate=1.5))
     with pytest.raises(InputError, match=r"expected a positive scale"):
