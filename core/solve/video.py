@@ -12,11 +12,10 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 from scipy.optimize import least_squares
 
 from ..body import quaternion as quat
-from ..body.projection import camera_axes, view_direction
+from ..body.projection import camera_axes
 from ..body.skeleton import forward_kinematics_positions
 from ..formats.tracks import Tracks
 from ..knowledge.knowledge_base import KnowledgeBase, normalised_positions
@@ -36,6 +35,7 @@ from .neighbours import (
     neighbour_accelerations,
 )
 from .result import SolveResult
+from .root_path import ground_height, root_path
 from .windows import WindowedNeighbours, retrieve_windows, window_frames, window_store
 
 _CAMERA_SIGMAS = FrameProblem.camera_sigmas  # root offset, heading, log-scale refinement
@@ -397,23 +397,14 @@ def _assemble(kb, tracks, config, cam, rot, pos, res_px) -> SolveResult:
     world_rot[:, 0] = quat.multiply(heading, rot[:, 0])
     world_rot = quat.canonical_hemisphere(world_rot, axis=0)
     root_relative = quat.rotate(heading[:, None, :], pos)
-    el = float(np.median(cam.elevation))
-    axes = camera_axes(0.0, el)
-    view = view_direction(0.0, el)
-    w, h = tracks.image_size
-    focal = config.focal_px or 1.2 * w
-    scale = gaussian_filter1d(cam.scale, 6.0, mode="nearest")
-    depth = focal / scale
-    lateral = (cam.root_px - np.array([0.5 * w, 0.5 * h])) / scale[:, None]
-    root = lateral @ axes + (depth - depth[0])[:, None] * view
-    root = gaussian_filter1d(root, 1.0, axis=0, mode="nearest")
+    root = root_path(cam.root_px, cam.scale, cam.elevation, tracks.image_size, config.focal_px)
     world = root_relative + root[:, None, :]
     feet = [
         kb.joint_names.index(n)
         for n in ("left_ankle", "right_ankle", "left_foot", "right_foot")
         if n in kb.joint_names
     ]
-    ground = np.percentile(world[:, feet, 2].min(axis=1), 5)
+    ground = ground_height(world[:, feet, 2])
     root[:, 2] -= ground
     world[:, :, 2] -= ground
     unyaw = quat.conjugate(heading_quat(np.degrees(quat.yaw_about_z(world_rot[:, 0]))))
