@@ -295,6 +295,8 @@ def _solve_video(args: argparse.Namespace) -> int:
 
 
 def _solve_video_quadruped(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     import numpy as np
 
     from .quadruped.commands import result_arrays, solve_tracks
@@ -306,21 +308,28 @@ def _solve_video_quadruped(args: argparse.Namespace) -> int:
             f"markers, not a skeleton), got {args.bvh}"
         )
     config = QuadrupedSolverConfig() if args.k is None else QuadrupedSolverConfig(k=args.k)
+    config = replace(config, focal_px=args.focal_px, scale=args.scale)  # checked by the caller
     t0 = time.perf_counter()
     result, tracks, kb = solve_tracks(args.kb, args.tracks, config)
     seconds = time.perf_counter() - t0
-    _check_result(result.positions, "the solved positions")
+    _check_result(result.solve.positions, "the solved positions")
+    _check_result(result.world, "the world positions")
     with outputs([args.out], "result") as (npz,):
         with open(npz, "wb") as f:
             np.savez(f, **result_arrays(result, tracks, kb))
     summary = {
         "out": str(args.out),
         "species": kb.marker_set.name,
-        "n_frames": int(len(result.positions)),
-        "n_solved": int(result.solved.sum()),
+        "n_frames": int(len(result.world)),
+        "n_solved": int(result.solve.solved.sum()),
         "n_markers": kb.marker_set.n_markers,
+        "n_known": 0 if result.known is None else len(result.known.frames),
+        "mean_residual_px": float(np.nanmean(result.residual)),
+        "root_travel_m": float(
+            np.linalg.norm(np.diff(result.root_trajectory, axis=0), axis=1).sum()
+        ),
         "seconds": round(seconds, 3),
-        "fps": len(result.positions) / seconds,
+        "fps": len(result.world) / seconds,
     }
     _print_json(summary)
     return 0
@@ -341,6 +350,7 @@ def _evaluate_video_quadruped(args: argparse.Namespace) -> int:
         config,
         _progress_printer(args.progress),
         "all" if args.tracked is None else args.tracked,
+        root_motion=not args.static_root,
     )
     with outputs([args.json, args.heatmap], "evaluation") as (tmp_json, tmp_png):
         tmp_json.write_text(_json_text(report))
@@ -749,6 +759,12 @@ def _add_evaluate_video(commands: argparse._SubParsersAction) -> None:
     vv.add_argument("--seed", type=int, default=0)
     vv.add_argument(
         "--frames", type=int, default=None, help="quadruped: each clip's first frames (all)"
+    )
+    vv.add_argument(
+        "--static-root",
+        action="store_true",
+        help="quadruped: keep the withers on the image centre under one orthographic scale (the "
+        "seed's protocol) instead of following the clip's path through a weak perspective camera",
     )
     vv.add_argument("--json", required=True)
     vv.add_argument("--heatmap", default=None, help="PNG of error over azimuth x elevation")

@@ -5,8 +5,10 @@
   the settings change), in its own folder whose ``meta.json`` says the species;
 - ``synth --species dog --bvh CLIP``: :func:`synth_tracks`, a clip's normalised marker poses seen
   by one orthographic camera, written as a ``"marker_set": "dog"`` track file;
-- ``solve video --kb DOG_KB``: :func:`solve_tracks`, the species taken from the knowledge base;
-  a track file of another marker set, or one without the feature markers, is refused in one line;
+- ``solve video --kb DOG_KB``: :func:`solve_tracks`, the species taken from the knowledge base,
+  the file's key frames and known 3D poses used (``video.solve_video``), normalised and world
+  poses and the root trajectory written (:func:`result_arrays`); a track file of another marker
+  set, one without the feature markers or a wrong known pose is refused in one line;
 - ``evaluate video --kb DOG_KB --clips ...``: :func:`evaluate_clips`, the ch. 8 protocol
   (``evaluation.evaluate_quadruped``) on held-out clips, solve against the naive baseline.
 
@@ -37,7 +39,8 @@ from .knowledge_base import FORMAT, QuadrupedKBSettings, load_or_build, load_qua
 from .markers import load_marker_set
 from .normalisation import normalise_poses
 from .readers import read_quadruped
-from .reconstruction import QuadrupedSolverConfig, solve_quadruped
+from .reconstruction import QuadrupedSolverConfig
+from .video import solve_video
 
 SEED_VIEWS = "az0:180:5,el0:60:10"
 """The seed's ch. 8 test grid (Fig. 8.8): azimuth 0-5-180 x elevation 0-10-60."""
@@ -150,24 +153,24 @@ def synth_tracks(
 
 
 def solve_tracks(kb_folder: str | Path, tracks_path: str | Path, config=None):
-    """Solve a quadruped track file against the knowledge base in ``kb_folder``.
+    """Solve a quadruped track file (its key frames and known 3D poses too) against the
+    knowledge base in ``kb_folder``.
 
     Returns
     -------
-    (result, tracks, kb): ``reconstruction.QuadrupedSolveResult``, the read tracks, the kb.
+    (result, tracks, kb): ``video.QuadrupedVideoResult`` (normalised and world poses, the root
+    trajectory), the read tracks, the kb.
 
     Raises
     ------
     InputError naming the track file when its marker set is not the knowledge base's species,
-    when it lacks feature markers, or when its frame rate differs.
+    when it lacks feature markers, when its frame rate differs or a known pose is wrong.
     """
     kb = load_quadruped_kb(kb_folder)
     tracks = read_tracks(tracks_path)
     check_species(tracks, kb.marker_set.name, tracks_path, kb_folder)
     try:
-        result = solve_quadruped(
-            kb, tracks.image_up(), tracks.joint_names, config or QuadrupedSolverConfig(), tracks.fps
-        )
+        result = solve_video(kb, tracks, config or QuadrupedSolverConfig())
     except InputError as e:
         raise InputError(f"{tracks_path}: {e}") from None
     return result, tracks, kb
@@ -184,13 +187,22 @@ def check_species(tracks: Tracks, species: str, tracks_path, kb_folder) -> None:
 
 
 def result_arrays(result, tracks: Tracks, kb) -> dict:
-    """The arrays of a quadruped solve's .npz: normalised marker positions and the camera."""
+    """The arrays of a quadruped solve's .npz (a ``video.QuadrupedVideoResult``): normalised
+    marker positions, the world ones with the root (withers) trajectory, the camera and the
+    per-frame residual (image units)."""
+    solve = result.solve
     return {
-        "positions": result.positions,
-        "solved": result.solved,
-        "azimuth_deg": result.azimuth,
-        "elevation_deg": result.elevation,
-        "scale": result.scale,
+        "positions": solve.positions,
+        "world_positions": result.world,
+        "root_trajectory": result.root_trajectory,
+        "solved": solve.solved,
+        "azimuth_deg": solve.azimuth,
+        "elevation_deg": solve.elevation,
+        "scale": solve.scale,
+        "residual_px": result.residual,
+        "known_frames": np.array(
+            [] if result.known is None else result.known.frames, dtype=np.int64
+        ),
         "marker_names": np.array(kb.marker_names),
         "species": np.array(kb.marker_set.name),
         "fps": np.array(tracks.fps),
@@ -236,11 +248,13 @@ def evaluate_clips(
     config: QuadrupedSolverConfig | None = None,
     progress=None,
     tracked: str = "all",
+    root_motion: bool = True,
 ) -> dict:
     """The ch. 8 protocol on held-out clips; {"rows", "summary", "azimuths", "elevations"}.
 
     ``frames`` keeps each clip's first frames; ``tracked``: the markers the synthetic tracks
-    give the solver ("all" or "F5"). The clips must not be in the knowledge base
+    give the solver ("all" or "F5"); ``root_motion``: the tracks follow each clip's withers
+    path (``evaluation.evaluate_quadruped``). The clips must not be in the knowledge base
     (checked by clip id).
     """
     kb = load_quadruped_kb(kb_folder)
@@ -257,7 +271,7 @@ def evaluate_clips(
             )
         clips.append(c)
     report = evaluate_quadruped(
-        kb, clips, azimuths, elevations, config, noise_px, progress, tracked
+        kb, clips, azimuths, elevations, config, noise_px, progress, tracked, root_motion
     )
     report["azimuths"], report["elevations"] = list(azimuths), list(elevations)
     report["species"] = kb.marker_set.name

@@ -9,18 +9,25 @@ markers of the control term: every tracked one, or the feature markers; a frame 
 them lost takes the mean offset of the others, one with none the offset interpolated from the
 frames around it).
 
-World poses (``world_positions``): a pose seen from azimuth a looks like the pose turned by -a
+World poses (``world_motion``): a pose seen from azimuth a looks like the pose turned by -a
 about the vertical seen from azimuth 0 (``reconstruction.aligned_neighbours``), so every frame
 is turned into the frame of one fixed camera at azimuth 0 (looking along +y, image right = +x)
-and moved so that it projects where it was tracked: the animal crosses the image along x. The
-depth along the view is unknown (orthographic); the whole motion is shifted so that the root
-starts above the origin and the lowest paw touches z = 0.
+and its withers put on the root path of the human solve (``core.solve.root_path``): across the
+view where it was tracked (the animal crosses the image along x), along the view from the
+change of scale (depth = focal / scale: an animal that grows in the image comes nearer). The
+paws then touch z = 0; with known poses the motion is put into their world instead.
 """
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..body.projection import camera_axes
 from ..errors import InputError
+from ..solve.known_poses import positions_in_user_world
+from ..solve.root_path import ground_height, root_path
+from .known_poses import QuadrupedKnownPoses
+from .markers import MarkerSet
 from .normalisation import rotation_z
 from .reconstruction import QuadrupedSolveResult
 
@@ -36,7 +43,7 @@ def _checked(result: QuadrupedSolveResult, tracked_up: np.ndarray) -> np.ndarray
 def projected_up(result: QuadrupedSolveResult) -> np.ndarray:
     """(M, n_markers, 2) the normalised poses through each frame's camera, image units, before
     the translation (``image_offsets``)."""
-    axes = camera_axes(result.azimuth, result.elevation)  # (M, 2, 3)
+    axes = camera_axes(result.view_azimuth, result.elevation)  # (M, 2, 3)
     return np.einsum("mnk,mdk->mnd", result.positions, axes) * result.scale[:, None, None]
 
 
@@ -88,29 +95,58 @@ def residuals(points_up: np.ndarray, tracked_up: np.ndarray) -> np.ndarray:
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
-def world_positions(
+@dataclass(frozen=True, eq=False)
+class WorldMotion:
+    """A quadruped solve in a world: positions (M, n_markers, 3) and root_trajectory (M, 3)
+    (the withers' path), metres, Z up."""
+
+    positions: np.ndarray
+    root_trajectory: np.ndarray
+
+
+def world_motion(
     result: QuadrupedSolveResult,
     tracked_up: np.ndarray,
     tracked_index: np.ndarray,
-    root_index: int,
-    paw_index: np.ndarray,
-) -> np.ndarray:
-    """(M, n_markers, 3) world poses, metres, Z up, in the frame of a camera at azimuth 0.
+    marker_set: MarkerSet,
+    image_size: tuple[float, float],
+    focal_px: float | None = None,
+    known: QuadrupedKnownPoses | None = None,
+) -> WorldMotion:
+    """World poses and root trajectory of a solve, as the human video solve places its result.
 
     Parameters
     ----------
-    result, tracked_up, tracked_index : as ``image_offsets``.
-    root_index : the root marker's column (withers), placed above the origin on frame 0.
-    paw_index : the paws' columns; the lowest paw over the clip touches z = 0.
+    result, tracked_up, tracked_index : as ``image_offsets`` (tracks in image (right, up)
+        units, the pixels of an image of ``image_size``).
+    marker_set : gives the root (withers) and the paws.
+    image_size : (width, height) of the image; its centre is the principal point.
+    focal_px : the focal length, image units (None: 1.2 x the width): the depth is focal /
+        scale, and its change moves the withers along the view.
+    known : known poses: the motion is then put into their world (the known frames' withers
+        where the user has them), not on the ground plane.
+
+    Returns
+    -------
+    WorldMotion in the frame of the camera turned to azimuth 0 (looking along +y, image right
+    = +x): each normalised pose turned by minus its view azimuth (``result.view_azimuth``),
+    the withers on the path ``core.solve.root_path.root_path`` gives (not smoothed: the poses
+    project onto their tracks exactly), moved down so that the paws touch z = 0
+    (``root_path.ground_height``, the 5th percentile of the lowest paw).
     """
     offsets = image_offsets(result, tracked_up, tracked_index)
-    turned = np.einsum("mij,mnj->mni", rotation_z(np.radians(-result.azimuth)), result.positions)
-    axes0 = camera_axes(np.zeros_like(result.elevation), result.elevation)  # (M, 2, 3)
-    # Orthonormal rows: axes0.T @ offset is the point of the image plane projecting to offset.
-    root = np.einsum("mdk,md->mk", axes0, offsets) / result.scale[:, None]
+    root = root_path(
+        offsets, result.scale, result.elevation, image_size, focal_px, smooth_frames=0.0
+    )
+    turn = rotation_z(np.radians(-result.view_azimuth))
+    turned = np.einsum("mij,mnj->mni", turn, result.positions)
     world = turned + root[:, None, :]
-    shift = np.array([*world[0, root_index, :2], np.min(world[:, np.asarray(paw_index), 2])])
-    return world - shift
+    ground = ground_height(world[:, marker_set.index(marker_set.paws), 2])
+    world[..., 2] -= ground
+    root[:, 2] -= ground
+    if known is not None:
+        world, root = positions_in_user_world(world, root, known)
+    return WorldMotion(world, root)
 
 
 def with_virtual_2d(points: np.ndarray, names, marker_set) -> tuple[np.ndarray, tuple[str, ...]]:

@@ -42,6 +42,7 @@ from ..body.projection import camera_axes, normalize_2d
 from ..errors import InputError
 from ..solve.camera import fit_scale_and_root, vote_views
 from .knowledge_base import QuadrupedKB
+from .known_poses import QuadrupedKnownPoses, anchored_view
 from .marker_model import fit_marker_model
 from .normalisation import normalise_poses, rotation_z
 from .retrieval import K_NEIGHBOURS, LNG_WINDOW, lng_select, retriever_2d
@@ -75,6 +76,12 @@ class QuadrupedSolverConfig:
     13 / 43 / 26 / 30 / 30 %; V 6, 1 cm 17 / 47 / 32 / 36 / 36 %; V 10, 1 cm 20 / 49 / 35 / 37 /
     38 %; V 14, 1 cm 22 / 51 / 36 / 37 / 38 %; V 10, 0.5 cm 19 / 48 / 35 / 35 / 37 %; V 12,
     1.5 cm 20 / 49 / 34 / 37 / 37 %. "features" on them: 8 / 37 / 17 / 1 / 11 %.
+    keyframe_weight: the control weight's factor on key frames (verified tracks), the human
+    pfv preset's 10 (not tuned for dogs). focal_px: the focal length (image units) that turns
+    the change of scale into depth (``placement.world_motion``; None: 1.2 x the image width);
+    scale: a known scale (image units per metre) instead of the fitted one.
+    known_blend_frames: how far (frames) a known pose's camera correction reaches
+    (``known_poses.anchored_view``; 0: the human solve's, over the whole clip).
     """
 
     k: int = K_NEIGHBOURS
@@ -90,6 +97,10 @@ class QuadrupedSolverConfig:
     min_neighbours: int = 16
     control: str = "tracked"
     rerank_pool: int = 1024
+    keyframe_weight: float = 10.0
+    known_blend_frames: float = 15.0
+    focal_px: float | None = None
+    scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.control not in _CONTROL_DEFAULTS:
@@ -104,7 +115,7 @@ class QuadrupedSolverConfig:
                 continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"expected {name} a whole number >= 1, got {value!r}")
-        for name in ("w_prior", "w_control", "w_smooth"):
+        for name in ("w_prior", "w_control", "w_smooth", "keyframe_weight", "known_blend_frames"):
             if not getattr(self, name) >= 0:
                 raise InputError(f"expected {name} >= 0, got {getattr(self, name)!r}")
         for name in ("control_sigma_m", "smooth_sigma_m"):
@@ -112,6 +123,10 @@ class QuadrupedSolverConfig:
                 continue
             if not getattr(self, name) > 0:
                 raise InputError(f"expected {name} > 0 metres, got {getattr(self, name)!r}")
+        for name in ("focal_px", "scale"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise InputError(f"expected {name} > 0 (image units) or None, got {value!r}")
 
     def resolved(self, n_control: int, n_features: int) -> "QuadrupedSolverConfig":
         """This config with n_components and control_sigma_m set: given values stay, None takes
@@ -130,7 +145,9 @@ class QuadrupedSolverConfig:
 class QuadrupedSolveResult:
     """positions: (M, n_markers, 3) normalised poses, metres; solved: (M,) frames with a solve
     (the others bridged); azimuth, elevation: (M,) degrees; scale: (M,) image units per metre;
-    poses, cameras, weights: (M, k_hat) the LNG's neighbours (-1 / 0 in frames without)."""
+    poses, cameras, weights: (M, k_hat) the LNG's neighbours (-1 / 0 in frames without);
+    heading_deg: (M,) the heading the final normalisation took off each fitted pose (None: 0),
+    so the normalised pose is seen as it was fitted from ``view_azimuth`` = azimuth - heading."""
 
     positions: np.ndarray
     solved: np.ndarray
@@ -140,6 +157,14 @@ class QuadrupedSolveResult:
     poses: np.ndarray
     cameras: np.ndarray
     weights: np.ndarray
+    heading_deg: np.ndarray | None = None
+
+    @property
+    def view_azimuth(self) -> np.ndarray:
+        """(M,) degrees: the azimuth from which the normalised poses look as fitted."""
+        if self.heading_deg is None:
+            return self.azimuth
+        return (self.azimuth - self.heading_deg) % 360.0
 
 
 def check_tracks(kb: QuadrupedKB, points: np.ndarray, marker_names, fps: float | None = None):
@@ -245,6 +270,8 @@ def solve_quadruped(
     marker_names,
     config: QuadrupedSolverConfig | None = None,
     fps: float | None = None,
+    keyframes=(),
+    known: QuadrupedKnownPoses | None = None,
 ) -> QuadrupedSolveResult:
     """Reconstruct normalised marker poses from 2D tracks.
 
@@ -256,6 +283,10 @@ def solve_quadruped(
     marker_names : the n marker names of ``points``.
     config : solver settings (the seed's by default).
     fps : the tracks' frame rate, checked against the knowledge base's when given.
+    keyframes : frames whose tracks are verified: their control term weighs
+        ``config.keyframe_weight`` times more.
+    known : known poses (``known_poses.known_poses``): the camera is corrected to agree with
+        them and their frames take the known pose (solved even without tracks).
 
     Returns
     -------
@@ -280,32 +311,57 @@ def solve_quadruped(
     sel = lng_select(kb, poses, distances, cameras, config.window, config.k_hat, valid)
     azimuth, elevation = vote_views(kb.cameras, sel.cameras, sel.weights, valid)
     mean_ctrl = _mean_feature_pose(kb, sel, valid, azimuth, cidx)
-    scale, _ = fit_scale_and_root(ctrl, mean_ctrl, azimuth, elevation)
-    out = np.full((len(feat), kb.marker_set.n_markers, 3), np.nan)
-    history: list[np.ndarray] = []
-    for t in np.flatnonzero(valid):
-        if history and not valid[t - 1]:
-            history = []  # a gap breaks the smoothness term, as it resets the graph
-        ok = _in_view(kb, sel.poses[t], sel.cameras[t], azimuth[t], elevation[t], config)
-        nbrs = aligned_neighbours(kb, sel.poses[t, ok], sel.cameras[t, ok], azimuth[t])
-        model = fit_marker_model(nbrs, sel.weights[t, ok], config.n_components)
-        axes = camera_axes(azimuth[t], elevation[t])
-        seen = np.isfinite(ctrl[t]).all(axis=1)  # the feature markers always are
-        target = (ctrl[t, seen] - ctrl[t, seen].mean(axis=0)) / scale[t]
-        out[t] = _solve_frame(model, axes, cidx[seen], target, history[-2:], config)
-        history.append(out[t].ravel())
-    out = _bridge_gaps(out, valid)
-    normalised = normalise_poses(out, kb.marker_set)[0]
+    scale, _ = fit_scale_and_root(ctrl, mean_ctrl, azimuth, elevation, scale=config.scale)
+    if known is not None:
+        azimuth, elevation, scale = anchored_view(
+            azimuth, elevation, scale, known, config.known_blend_frames
+        )
+    solved = valid.copy()
+    if known is not None:
+        solved[known.frames] = True
+    camera = (azimuth, elevation, scale)
+    out = _solve_frames(kb, sel, ctrl, cidx, camera, solved, known, keyframes, config)
+    out = _bridge_gaps(out, solved)
+    normalised, _, heading = normalise_poses(out, kb.marker_set)
     return QuadrupedSolveResult(
         positions=normalised,
-        solved=valid,
+        solved=solved,
         azimuth=azimuth,
         elevation=elevation,
         scale=scale,
         poses=sel.poses,
         cameras=sel.cameras,
         weights=sel.weights,
+        heading_deg=np.degrees(heading),
     )
+
+
+def _solve_frames(kb, sel, ctrl, cidx, camera, solved, known, keyframes, config) -> np.ndarray:
+    """(M, n_markers, 3) every solved frame in order, NaN elsewhere: a known frame takes its
+    known pose, the others the fit of their neighbours' model (``_solve_frame``); a frame's
+    smoothness term starts from the two before it (none after a gap)."""
+    azimuth, elevation, scale = camera
+    known_at = {} if known is None else {int(t): i for i, t in enumerate(known.frames)}
+    keys = frozenset(int(t) for t in keyframes)
+    out = np.full((len(solved), kb.marker_set.n_markers, 3), np.nan)
+    history: list[np.ndarray] = []
+    for t in np.flatnonzero(solved):
+        if history and not solved[t - 1]:
+            history = []  # a gap breaks the smoothness term, as it resets the graph
+        if t in known_at:
+            out[t] = known.normalised[known_at[t]]
+            history.append(out[t].ravel())
+            continue
+        ok = _in_view(kb, sel.poses[t], sel.cameras[t], azimuth[t], elevation[t], config)
+        nbrs = aligned_neighbours(kb, sel.poses[t, ok], sel.cameras[t, ok], azimuth[t])
+        model = fit_marker_model(nbrs, sel.weights[t, ok], config.n_components)
+        axes = camera_axes(azimuth[t], elevation[t])
+        seen = np.isfinite(ctrl[t]).all(axis=1)  # the feature markers always are
+        target = (ctrl[t, seen] - ctrl[t, seen].mean(axis=0)) / scale[t]
+        gain = config.keyframe_weight if t in keys else 1.0
+        out[t] = _solve_frame(model, axes, cidx[seen], target, history[-2:], config, gain)
+        history.append(out[t].ravel())
+    return out
 
 
 def _in_view(kb, poses, cameras, azimuth: float, elevation: float, config) -> np.ndarray:
@@ -332,7 +388,7 @@ def _mean_feature_pose(kb, sel, valid, azimuth, fidx) -> np.ndarray:
     return out
 
 
-def _solve_frame(model, axes, fidx, target, history, config) -> np.ndarray:
+def _solve_frame(model, axes, fidx, target, history, config, gain: float = 1.0) -> np.ndarray:
     """One frame's least-squares solve over the PCA coefficients; (n_markers, 3) positions.
 
     Every residual is linear in the coefficients c (the camera is fixed), r = J c + r0, so the
@@ -344,7 +400,7 @@ def _solve_frame(model, axes, fidx, target, history, config) -> np.ndarray:
     proj = model.basis.reshape(v, -1, 3)[:, fidx] @ axes.T  # (V, n, 2)
     jc = np.einsum("fg,vgd->fdv", centring, proj).reshape(2 * n, v)
     wp = np.sqrt(config.w_prior / v)
-    wc = np.sqrt(config.w_control / (2 * n)) / config.control_sigma_m
+    wc = np.sqrt(gain * config.w_control / (2 * n)) / config.control_sigma_m
     rows = [wp * np.diag(1.0 / np.sqrt(model.variances)), wc * jc]
     offsets = [np.zeros(v), wc * (p0 - target.ravel())]
     if len(history) == 2 and config.w_smooth > 0:

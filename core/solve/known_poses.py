@@ -134,7 +134,10 @@ def _interpolated(frames: np.ndarray, values: np.ndarray, n_frames: int) -> np.n
 
 
 def anchored_camera(cam: VideoCamera, known: KnownPoses) -> VideoCamera:
-    """The voted camera corrected to agree with the known frames exactly."""
+    """The voted camera corrected to agree with the known frames exactly.
+
+    known: a ``KnownPoses`` or any object with its ``frames``, ``azimuth``, ``elevation``,
+    ``scale`` and ``root_px`` (the quadruped's ``QuadrupedKnownPoses``)."""
     m = len(cam.azimuth)
     f = known.frames
     d_az = (known.azimuth - cam.azimuth[f] + 180.0) % 360.0 - 180.0
@@ -153,11 +156,25 @@ def to_user_world(
     """World positions (M, J, 3), world rotations (M, J, 4) and root path (M, 3) of a result
     (camera at azimuth 0) turned and shifted into the known frames' world."""
     turn = quat.from_axis_angle(_Z, np.radians(known.world_azimuth))
-    pos = quat.rotate(turn, positions)
     rot = np.array(rotations)
     rot[:, 0] = quat.canonical_hemisphere(quat.multiply(turn, rot[:, 0]), axis=0)
+    pos, path = positions_in_user_world(positions, root, known)
+    return pos, rot, path
+
+
+def positions_in_user_world(
+    positions: np.ndarray, root: np.ndarray, known
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (M, J, 3) and root path (M, 3) of a result (camera at azimuth 0) turned about
+    the vertical and shifted into the known frames' world.
+
+    known: a ``KnownPoses`` or any object with its ``frames``, ``world_azimuth`` and ``roots``
+    (the quadruped's ``core.quadruped.known_poses.QuadrupedKnownPoses``).
+    """
+    turn = quat.from_axis_angle(_Z, np.radians(known.world_azimuth))
+    pos = quat.rotate(turn, positions)
     path = quat.rotate(turn, root)
     # Per known frame, the shift that puts its root where the user has it, interpolated in
     # between: under an orthographic camera the root's motion along the view is not seen at all.
     shift = _interpolated(known.frames, known.roots - path[known.frames], len(path))
-    return pos + shift[:, None, :], rot, path + shift
+    return pos + shift[:, None, :], path + shift

@@ -56,3 +56,27 @@ def held_out(solver_kb: KnowledgeBase) -> HeldOutClip:
     frames = slice(FIRST, FIRST + N_FRAMES)
     truth = normalised_truth(solver_kb, clip)[frames]
     return HeldOutClip(clip.positions[frames], truth, clip.fps)
+
+
+MANN = DATA / "quadruped" / "mann_dog_bvh"
+DOG_KB_CLIPS = (
+    "D1_008_KAN01_001",
+    "D1_009_KAN01_002",
+    "D1_ex01_KAN01_001",
+    "D1_010_KAN01_003",
+    "D1_010_KAN01_004",
+    "D1_045_KAN01_001",
+)
+
+
+@pytest.fixture(scope="session")
+def dog_small_kb():
+    """Six real MANN clips on a 20 x 20 degree camera grid up to 60 degrees (the quadruped
+    solve tests' knowledge base; D1_009_KAN01_001 is held out of it)."""
+    from core.quadruped.knowledge_base import QuadrupedKBSettings, build_quadruped_kb
+    from core.quadruped.readers import read_quadruped
+
+    if not MANN.is_dir():
+        pytest.skip(f"MANN dog data not found at {MANN}")
+    clips = [read_quadruped(MANN / f"{name}.bvh") for name in DOG_KB_CLIPS]
+    return build_quadruped_kb(clips, QuadrupedKBSettings(az_step=20.0, el_step=20.0, el_max=60.0))

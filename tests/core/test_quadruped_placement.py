@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.body.projection import camera_axes
+from core.body.projection import camera_axes, view_direction
 from core.errors import InputError
 from core.quadruped import placement
 from core.quadruped.markers import load_marker_set
@@ -60,21 +60,23 @@ def test_a_perfect_solve_projects_onto_its_tracks_and_its_world_poses_too(walk):
     assert err[9] < 8.0  # interpolated: the centroid moves with the legs (measured 5.3 px)
     r = placement.residuals(image[:, fidx], feat)
     assert r.shape == (30,) and np.isnan(r[9]) and np.nanmax(r) < 1e-9
-    world = placement.world_positions(
-        result, feat, fidx, ms.markers.index("withers"), ms.index(ms.paws)
-    )
+    motion = placement.world_motion(result, feat, fidx, ms, (640, 360))
+    world = motion.positions
     # Seen from azimuth 0 at the same elevation, the world poses give the tracks back up to one
     # constant shift (the unknown camera position) ...
     seen = np.einsum("mnk,dk->mnd", world, camera_axes(0.0, el)) * scale
     shift = np.delete(tracks - seen, 9, axis=0).reshape(-1, 2)
     assert np.abs(shift - shift[0]).max() < 1e-9
-    # ... they keep the markers' distances (a rigid turn and shift per frame), stand on z = 0
-    # and start with the withers above the origin.
+    # ... they keep the markers' distances (a rigid turn and shift per frame), stand on z = 0,
+    # the withers on the root trajectory, which at one scale keeps its depth along the view.
     d_true = np.linalg.norm(walk[:, 0] - walk[:, 13], axis=-1)
     d_world = np.linalg.norm(world[:, 0] - world[:, 13], axis=-1)
     assert np.abs(d_true - d_world).max() < 1e-9
-    assert np.min(world[:, ms.index(ms.paws), 2]) == pytest.approx(0.0, abs=1e-12)
-    assert np.abs(world[0, ms.markers.index("withers"), :2]).max() < 1e-12
+    lowest = world[:, ms.index(ms.paws), 2].min(axis=1)
+    assert np.percentile(lowest, 5) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(world[:, ms.markers.index("withers")], motion.root_trajectory)
+    depth = motion.root_trajectory @ view_direction(0.0, el)
+    assert np.ptp(depth) < 1e-9
     # The dog walks across the image: along the world's x, the way the tracks move.
     travel = world[-1, ms.markers.index("withers")] - world[0, ms.markers.index("withers")]
     image_travel = tracks[-1, 2] - tracks[0, 2]

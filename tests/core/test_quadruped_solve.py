@@ -18,7 +18,6 @@ from core.quadruped.evaluation import (
     synthetic_tracks,
     write_heatmap,
 )
-from core.quadruped.knowledge_base import QuadrupedKBSettings, build_quadruped_kb
 from core.quadruped.marker_model import fit_marker_model
 from core.quadruped.normalisation import normalise_poses
 from core.quadruped.readers import read_quadruped
@@ -26,21 +25,12 @@ from core.quadruped.reconstruction import QuadrupedSolverConfig, naive_baseline,
 
 MANN = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "quadruped" / "mann_dog_bvh"
 needs_data = pytest.mark.skipif(not MANN.is_dir(), reason=f"MANN dog data not found at {MANN}")
-KB_CLIPS = (
-    "D1_008_KAN01_001",
-    "D1_009_KAN01_002",
-    "D1_ex01_KAN01_001",
-    "D1_010_KAN01_003",
-    "D1_010_KAN01_004",
-    "D1_045_KAN01_001",
-)
 VIEWS = ((30.0, 20.0), (0.0, 0.0), (60.0, 40.0), (150.0, 10.0))  # off the knowledge base's grid
 
 
 @pytest.fixture(scope="module")
-def small_kb():
-    clips = [read_quadruped(MANN / f"{name}.bvh") for name in KB_CLIPS]
-    return build_quadruped_kb(clips, QuadrupedKBSettings(az_step=20.0, el_step=20.0, el_max=60.0))
+def small_kb(dog_small_kb):
+    return dog_small_kb  # conftest.py: six MANN clips, D1_009_KAN01_001 not among them
 
 
 @pytest.fixture(scope="module")
