@@ -5,17 +5,19 @@ dog tracks against a human one, too few markers and a clip that is not held out.
 knowledge base of three real MANN clips on a coarse camera grid keeps each test fast."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from core.body.canonical import CANONICAL_JOINTS
 from core.cli import main
 from core.formats.tracks import Tracks, read_tracks, write_tracks
 from core.knowledge.knowledge_base import save_knowledge_base
 from core.quadruped.evaluation import per_frame_error_cm
 from core.quadruped.markers import load_marker_set
-from core.quadruped.normalisation import normalise_poses
+from core.quadruped.normalisation import normalise_poses, rotation_z
 from core.quadruped.readers import read_quadruped
 
 MANN = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "quadruped" / "mann_dog_bvh"
@@ -92,6 +94,58 @@ def test_solve_video_takes_the_species_from_the_kb(dog_kb, dog_tracks, tmp_path,
     assert error < 8.0  # a canter seen from 15 degrees off the side, 1 px noise
 
 
+def _with_known(dog_tracks: Path, path: Path, frame: int, scale: float = 1.0):
+    """The dog track file with the truth's pose at ``frame`` known, in a world where the
+    synthetic camera (azimuth 15) sits at azimuth 15 and the withers at (1, 2, 0.5) m."""
+    t = read_tracks(dog_tracks)
+    clip = read_quadruped(MANN / f"{HELD_OUT}.bvh")
+    truth = normalise_poses(clip.positions, load_marker_set("dog"))[0]
+    world = scale * (
+        np.einsum("ij,mj->mi", rotation_z(np.radians(-15.0)), truth[frame]) + [1, 2, 0.5]
+    )
+    write_tracks(path, replace(t, known_frames=(frame,), known_positions=world[None]))
+    return truth, world
+
+
+def test_solve_video_writes_the_world_motion_and_keeps_a_known_pose(
+    dog_kb, dog_tracks, tmp_path, capsys
+):
+    truth, world = _with_known(dog_tracks, tmp_path / "dog_known.json", 50)
+    out = tmp_path / "dog.npz"
+    tracks = tmp_path / "dog_known.json"
+    code, text, err = _run(capsys, "solve", "video", "--kb", dog_kb, "--tracks", tracks,
+                           "--out", out, "--focal-px", "2000")  # fmt: skip
+    assert code == 0, err
+    summary = json.loads(text)
+    assert summary["n_known"] == 1 and summary["n_solved"] == 102
+    with np.load(out) as z:
+        assert z["world_positions"].shape == (102, 17, 3) and z["root_trajectory"].shape == (102, 3)
+        assert z["known_frames"].tolist() == [50]
+        np.testing.assert_allclose(z["positions"][50], truth[50], atol=1e-9)
+        np.testing.assert_allclose(z["world_positions"][50], world, atol=1e-6)
+        withers = load_marker_set("dog").markers.index("withers")
+        np.testing.assert_allclose(z["world_positions"][:, withers], z["root_trajectory"])
+        assert np.isfinite(z["residual_px"]).all()
+
+
+def test_a_wrong_known_pose_in_a_dog_track_file_is_one_clear_error(
+    dog_kb, dog_tracks, tmp_path, capsys
+):
+    human = json.loads(dog_tracks.read_text())
+    human["known_3d"] = {"joints": list(CANONICAL_JOINTS), "frames": [3],
+                         "points": [[[0.1 * i, 0.0, 1.0] for i in range(19)]]}  # fmt: skip
+    (tmp_path / "human_known.json").write_text(json.dumps(human))
+    _with_known(dog_tracks, tmp_path / "cm_known.json", 50, scale=100.0)
+    for name, message in (
+        ("human_known.json", "expected 'known_3d' joints to be all 17 markers of the set, got"),
+        ("cm_known.json", "cm_known.json: known frame 50: expected known_3d points in metres"),
+    ):
+        code, _, err = _run(capsys, "solve", "video", "--kb", dog_kb, "--tracks",
+                            tmp_path / name, "--out", tmp_path / "r.npz")  # fmt: skip
+        assert code == 2 and err.count("\n") == 1 and name in err and message in err, err
+        assert not (tmp_path / "r.npz").exists()
+
+
 def _human_tracks(path: Path) -> Path:
     points = np.random.default_rng(0).uniform(100, 600, size=(4, 5, 2))
     names = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
@@ -148,8 +202,10 @@ def test_evaluate_video_prints_solve_and_baseline_per_gait(dog_kb, tmp_path, cap
         assert 0 < summary[g]["solve_cm"] < summary[g]["baseline_cm"]
         gain = 1 - summary[g]["solve_cm"] / summary[g]["baseline_cm"]
         assert summary[g]["gain"] == pytest.approx(gain)
+    assert 0 < summary["all"]["root_cm"] < 50.0  # the withers path's error, next to the pose's
     rows = json.loads(report.read_text())["rows"]
     assert {(r["azimuth"], r["elevation"]) for r in rows} == {(0, 0), (90, 0), (0, 30), (90, 30)}
+    assert all(r["camera_distance_m"] >= 10.0 and r["root_cm"] > 0 for r in rows)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
