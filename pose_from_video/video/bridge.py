@@ -43,7 +43,8 @@ from .marker_sets import HUMAN, clip_marker_set
 # canonical joints, or a quadruped set's markers (``clip["pose_from_video_marker_set"]``).
 # Custom properties (all frames 0-based from the clip's first frame):
 #   clip["pose_from_video_keyframes"]        key frames a person verified (ints)
-#   clip["pose_from_video_known_3d"]         known 3D poses: JSON {"frames", "points"} (19 joints)
+#   clip["pose_from_video_known_3d"]         known 3D poses: JSON {"frames", "points"} (every
+#                                            point of the clip's marker set: 19 joints, 17 dog)
 #   obj["pose_from_video_clip"]              the Movie Clip a result armature was solved from
 #   obj["pose_from_video_projected_px"]      (F*J*2,) projected joints, pixels y down, NaN missing
 #   obj["pose_from_video_projected_joints"]  (J,) joint names of those columns
@@ -128,9 +129,7 @@ def tracks_from_clip(
     if fps is None:
         fps = clip.fps if clip.fps > 0 else fps_from_scene(bpy.context.scene)
     keys = [k for k in keyframes_of_clip(clip) if k < n_frames]
-    known_frames, known_points = (), None
-    if marker_set == HUMAN:
-        known_frames, known_points = known_3d_of_clip(clip, n_frames)
+    known_frames, known_points = known_3d_of_clip(clip, n_frames)
     weights = track_weights_of_clip(clip, tuple(found), n_frames)
     if weights is not None:
         weights = np.where(np.isnan(points[..., 0]), np.nan, np.clip(weights, 0.0, 1.0))
@@ -190,9 +189,10 @@ def _weight_fcurves(clip: bpy.types.MovieClip) -> dict:
 def known_3d_of_clip(
     clip: bpy.types.MovieClip, n_frames: int
 ) -> tuple[tuple[int, ...], np.ndarray | None]:
-    """The clip's known 3D poses inside its first ``n_frames`` frames: (frames, (n, 19, 3)
-    metres) or ((), None). A property that is not JSON of that shape (whole frames, finite
-    metres within ``checks.MAX_METRES``, one pose per frame) is an input error."""
+    """The clip's known 3D poses inside its first ``n_frames`` frames: (frames, (n, n_set, 3)
+    metres; every point of the clip's marker set, 19 canonical joints for a person) or ((),
+    None). A property that is not JSON of that shape (whole frames, finite metres within
+    ``checks.MAX_METRES``, one pose per frame) is an input error."""
     text = clip.get(KNOWN_3D_PROP)
     if not text:
         return (), None
@@ -209,10 +209,10 @@ def known_3d_of_clip(
         )
     frames = [checks.bounded_int(f, f"{what} frames", 0, checks.MAX_FRAMES) for f in d["frames"]]
     points = checks.number_array(d.get("points"), f"{what} points (metres)", checks.MAX_METRES)
-    if points.shape != (len(frames), len(CANONICAL_JOINTS), 3):
+    n_set = len(marker_names(clip_marker_set(clip)))
+    if points.shape != (len(frames), n_set, 3):
         raise InputError(
-            f"expected {what} points of shape ({len(frames)}, {len(CANONICAL_JOINTS)}, 3), got "
-            f"{points.shape}"
+            f"expected {what} points of shape ({len(frames)}, {n_set}, 3), got {points.shape}"
         )
     keep = [i for i, f in enumerate(frames) if f < n_frames]
     if not keep:
@@ -226,7 +226,7 @@ def set_known_3d(clip: bpy.types.MovieClip, tracks: Tracks) -> None:
 
 
 def _store_known_3d(clip: bpy.types.MovieClip, frames, points) -> None:
-    """The clip's known 3D poses become frames (n,) with points (n, 19, 3); none removes the
+    """The clip's known 3D poses become frames (n,) with points (n, n_set, 3); none removes the
     property."""
     if len(frames):
         clip[KNOWN_3D_PROP] = json.dumps(

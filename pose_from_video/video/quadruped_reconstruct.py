@@ -1,13 +1,15 @@
 """*Reconstruct Motion* on a clip of quadruped markers (seed ch. 8): a new marker armature.
 
 ``QuadrupedSolveRequest`` is what the job needs, read from Blender on the main thread: the clip's
-tracks (a quadruped marker set's), the knowledge base's location and the frames. Its ``run``
-touches core only: the quadruped knowledge base (from memory, a saved folder or built from the
-libraries), then ``core.quadruped.reconstruction.solve_quadruped``. ``create`` turns the solve
-into world poses (``core.quadruped.placement``) and a new armature with a new baked action
-(``pose_from_video/quadruped/armature.py``'s ``create_marker_armature``), linked to the clip
-with its projected markers (the Clip Editor overlay) and per-frame residuals (*Next Large
-Residual*).
+tracks (a quadruped marker set's, with the clip's key frames and known 3D poses), the knowledge
+base's location and the frames. Its ``run`` touches core only: the quadruped knowledge base
+(from memory, a saved folder or built from the libraries), then ``core.quadruped.video.
+solve_video``, the same solve as ``python -m core solve video --kb DOG_KB``: normalised poses,
+world poses with the root trajectory (depth from the change of scale, paws on the ground, or the
+known poses' world) and the markers in the image. ``create`` makes a new armature with a new
+baked action of the world poses (``pose_from_video/quadruped/armature.py``'s
+``create_marker_armature``), linked to the clip with its projected markers (the Clip Editor
+overlay) and per-frame residuals (*Next Large Residual*).
 """
 
 from dataclasses import dataclass, field
@@ -21,12 +23,8 @@ from ...core.formats.tracks import Tracks
 from ...core.quadruped import placement
 from ...core.quadruped.knowledge_base import QuadrupedKB, QuadrupedKBSettings
 from ...core.quadruped.markers import MarkerSet
-from ...core.quadruped.reconstruction import (
-    QuadrupedSolverConfig,
-    QuadrupedSolveResult,
-    control_tracks,
-    solve_quadruped,
-)
+from ...core.quadruped.reconstruction import QuadrupedSolverConfig
+from ...core.quadruped.video import QuadrupedVideoResult, solve_video
 from ..jobs import Progress
 from ..quadruped.armature import MARKERS_KEY, create_marker_armature
 from . import bridge, kb, marker_sets
@@ -44,35 +42,20 @@ class QuadrupedSolveRequest:
     scene_fps: float
     config: QuadrupedSolverConfig = field(default_factory=QuadrupedSolverConfig)
 
-    def _points(self) -> tuple[np.ndarray, tuple[str, ...]]:
-        """The tracks (right, up) with the marker set's virtual markers (the horse's forehead)."""
-        return placement.with_virtual_2d(
-            self.tracks.image_up(), self.tracks.joint_names, self.marker_set
-        )
-
-    def run(self, progress: Progress | None = None) -> tuple[QuadrupedKB, QuadrupedSolveResult]:
+    def run(self, progress: Progress | None = None) -> tuple[QuadrupedKB, QuadrupedVideoResult]:
         dirs, folder, settings = self.kb_location
         if progress is not None:
             progress(0.0, "knowledge base")
         knowledge = kb.quadruped_knowledge_base(dirs, folder, settings)
         if progress is not None:
             progress(0.2, "solving")
-        points, names = self._points()
-        result = solve_quadruped(knowledge, points, names, self.config, fps=self.tracks.fps)
-        return knowledge, result
+        return knowledge, solve_video(knowledge, self.tracks, self.config)
 
     def create(self, context: bpy.types.Context, value) -> bpy.types.Object:
         """The new armature of a solve, linked to the clip with its projection and residuals."""
-        knowledge, result = value
+        knowledge, solved = value
         ms = knowledge.marker_set
-        points, names = self._points()
-        # The markers of the solve's control term place it in the image and the world.
-        ctrl, cidx = control_tracks(knowledge, points, names, self.config)
-        world = placement.world_positions(
-            result, ctrl, cidx, ms.markers.index(ms.root), ms.index(ms.paws)
-        )
-        image = placement.image_points(result, ctrl, cidx)
-        residual = placement.residuals(image[:, ms.index(names)], points)
+        result, world, image, residual = solved.solve, solved.world, solved.image, solved.residual
         step = self.scene_fps / self.tracks.fps
         frames = self.frame_start + step * np.arange(len(world))
         meta = {
@@ -86,6 +69,7 @@ class QuadrupedSolveRequest:
             "view_azimuth_deg": float(np.median(result.azimuth)),
             "view_elevation_deg": float(np.median(result.elevation)),
             "frames_solved": int(result.solved.sum()),
+            "frames_known": 0 if solved.known is None else len(solved.known.frames),
             "mean_residual_px": float(np.nanmean(residual)),
         }
         obj = create_marker_armature(context, f"PoseFromVideo_{ms.name}", ms, world, frames, meta)

@@ -302,3 +302,32 @@ def test_every_tracked_marker_counts_in_the_solve(
         near.append(np.linalg.norm(points - tracks.points[t], axis=-1))
     near = np.array(near)
     assert near.mean() < 3.0 and near[:, dog.index(["left_elbow", "right_hock"])].max() < 5.0
+
+
+def test_a_known_pose_and_a_key_frame_of_a_dog_clip_reach_the_solve(
+    tmp_path,
+    settings,
+    dog_kb,  # noqa: F811 (fixture)
+):
+    from dataclasses import replace
+
+    from core.quadruped.markers import load_marker_set
+    from core.quadruped.normalisation import normalise_poses
+    from pose_from_video.quadruped.armature import MARKERS_KEY, stored_marker_positions
+    from pose_from_video.video import bridge
+
+    dog = load_marker_set("dog")
+    world = normalise_poses(held_out_truth(), dog)[0][8] + [1.0, 2.0, 0.5]  # any Z-up world
+    tracks = replace(dog_tracks(names=F5), known_frames=(8,), known_positions=world[None])
+    settings.kb_path = str(dog_kb)
+    clip = dog_clip(tmp_path / "frames", replace(tracks, keyframes=(3,)))
+    back = bridge.tracks_from_clip(clip)  # the clip keeps the known pose and the key frame
+    assert back.known_frames == (8,) and back.keyframes == (3,)
+    np.testing.assert_allclose(back.known_positions[0], world)
+    before = snapshot()
+    assert reconstruct() == {"FINISHED"}
+    (obj,) = _new_objects(before)
+    solved, _ = stored_marker_positions(obj)
+    # The result is in the known pose's world: frame 8 is the known pose there.
+    assert np.abs(solved[8] - world).max() < 1e-4
+    assert obj[MARKERS_KEY]["meta"]["frames_known"] == 1
