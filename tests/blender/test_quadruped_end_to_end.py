@@ -73,7 +73,10 @@ def test_a_rendered_dog_is_tracked_reconstructed_and_drives_the_wolf(
     # paws stand on the floor.
     withers = solved[:, ms.markers.index("withers")]
     assert np.linalg.norm(withers[-1, :2] - withers[0, :2]) > 0.25
-    assert np.nanmin(solved[:, ms.index(ms.paws), 2]) == pytest.approx(0.0, abs=1e-9)
+    # The ground as for a person: the 5th percentile of the lowest paw per frame.
+    lowest = solved[:, ms.index(ms.paws), 2].min(axis=1)
+    assert np.percentile(lowest, 5) == pytest.approx(0.0, abs=1e-9)
+    assert np.abs(lowest).max() < 0.05  # m (the lowest frame: 0.54 cm below z = 0)
     # Rigify's wolf metarig, found by its preset, walks: each paw travels as far as the
     # reconstructed paw does times the root scale the retarget fitted (the wolf is larger),
     # and foot locking takes out the slide of the planted paws.
