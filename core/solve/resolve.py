@@ -28,7 +28,8 @@ from .config import SolverConfig, load_solver_config
 from .known_poses import known_poses_from_tracks
 from .neighbours import heading_quat
 from .result import SolveResult
-from .video import FrameFit, blend_gaps, known_mask, root_path, solve_frames
+from .root_path import root_path
+from .video import FrameFit, blend_gaps, known_mask, solve_frames
 from .windows import retrieve_windows, window_frames, window_store
 
 DEFAULT_WINDOW = 60
@@ -168,7 +169,7 @@ def _merge(kb, tracks, config, result, window, rot_view, new_camera, turn, blend
     rot_view (n, J, 4): the new rotations in each frame's view; new_camera (n, 5): its camera.
     The camera is blended (the azimuth the short way round), the rotations slerped from the
     old ones, positions follow by forward kinematics and the root path by the blended camera's
-    change of ``video.root_path``.
+    change of ``root_path.root_path``.
     """
     first, end = window
     w = fade_weights(first, end, len(result.rotations), blend)
@@ -187,7 +188,7 @@ def _merge(kb, tracks, config, result, window, rot_view, new_camera, turn, blend
     rel = forward_kinematics_positions(kb.parents, local, tra)
     unyaw = quat.conjugate(heading_quat(np.degrees(quat.yaw_about_z(local[:, 0]))))
     size, focal = tracks.image_size, config.focal_px
-    moved = root_path(camera, size, focal) - root_path(result.camera, size, focal)
+    moved = _path(camera, size, focal) - _path(result.camera, size, focal)
     root = np.array(result.root_trajectory)
     root[first:end] += quat.rotate(turn, moved[first:end])
     rotations = np.array(result.rotations)
@@ -219,3 +220,8 @@ def _residuals(kb, tracks: Tracks, result: SolveResult, first: int, end: int) ->
     seen = np.isfinite(err)
     with np.errstate(invalid="ignore"):
         return np.where(seen.any(axis=1), np.nansum(err, axis=1) / seen.sum(axis=1), np.nan)
+
+
+def _path(camera: np.ndarray, size, focal) -> np.ndarray:
+    """``root_path.root_path`` of a solve's camera array (F, 5)."""
+    return root_path(camera[:, 3:5], camera[:, 2], camera[:, 1], size, focal)
