@@ -402,6 +402,8 @@ def _solve_image(args: argparse.Namespace) -> int:
     from .solve.image import solve_images
     from .solve.robust_image import solve_images_robust
 
+    if args.detect is not None:
+        return _solve_image_detected(args)
     _check_outputs([args.out], "result")
     kb = load_knowledge_base(Path(args.kb))
     tracks = read_tracks(Path(args.joints))
@@ -434,6 +436,59 @@ def _solve_image(args: argparse.Namespace) -> int:
         "seconds_per_image": float(np.mean(a["seconds"])),
     }
     _print_json(summary)
+    return 0
+
+
+def _solve_image_detected(args: argparse.Namespace) -> int:
+    """``solve image --detect``: photos -> the shipped detector -> the robust solve with
+    re-detection (seed ch. 7.4.3); the .npz adds ``detected_px`` (n_images, 1 + redetections,
+    14, 2) pixels (y down) and ``detected_confidence`` (n_images, 1 + redetections, 14)."""
+    import dataclasses
+
+    import numpy as np
+
+    from .detect.joints import detect_canonical
+    from .knowledge.knowledge_base import load_knowledge_base
+    from .solve.config import load_robust_image_config
+    from .solve.image import ImageBatchResult
+    from .solve.redetection import solve_image_redetected
+
+    images = [checks.existing_file(i, "image") for i in args.detect]
+    _check_outputs([args.out], "result")
+    config = load_robust_image_config(args.robust_config)
+    if args.redetect is not None:
+        _check_args(args, redetect=(0, 10))
+        config = dataclasses.replace(config, redetections=args.redetect)
+    kb = load_knowledge_base(Path(args.kb))
+    found = [detect_canonical(i) for i in images]  # every image checked before any solve
+    done, report = [], _progress_printer(args.progress)
+    for k, f in enumerate(found):
+        done.append(solve_image_redetected(kb, f, config=config))
+        if report is not None:
+            report((k + 1) / len(found), f"image {k + 1}/{len(found)}")
+    result = ImageBatchResult(
+        [d.pose for d in done], tuple(kb.joint_names), np.asarray(kb.parents), kb.offsets
+    )
+    a = result.arrays()
+    _check_result(a["positions"], "the solved poses")
+    a["detected_px"] = np.array([[d.positions for d in r.detections] for r in done])
+    a["detected_confidence"] = np.array([[d.relative for d in r.detections] for r in done])
+    a["images"] = np.array([str(i) for i in images])
+    with outputs([args.out], "result") as (tmp,), open(tmp, "wb") as handle:
+        np.savez(handle, **a)  # a handle: savez would add ".npz" to the temporary name
+    _print_json(
+        {
+            "out": str(args.out),
+            "n_images": len(done),
+            "config": config.name,
+            "redetections": config.redetections,
+            "joint_sets": [r.pose.joint_set for r in done],
+            "seconds_per_image": {
+                stage: float(np.mean([r.stage_seconds[stage] for r in done]))
+                for stage in ("solve", "redetect")
+            },
+        }
+    )
     return 0
 
 
@@ -700,7 +755,15 @@ def _add_solve_video(commands: argparse._SubParsersAction) -> None:
 def _add_solve_image(commands: argparse._SubParsersAction) -> None:
     im = commands.add_parser("image", help="2D joints of images (one per frame) -> 3D poses")
     im.add_argument("--kb", required=True, help="knowledge base with F5/F7/F9/F11/F14")
-    im.add_argument("--joints", required=True, help="pose_from_video.tracks/1 JSON")
+    given = im.add_mutually_exclusive_group(required=True)
+    given.add_argument("--joints", help="pose_from_video.tracks/1 JSON")
+    given.add_argument(
+        "--detect",
+        nargs="+",
+        metavar="IMAGE",
+        help="photos: the shipped 2D detector, then the robust solve with re-detection "
+        "(seed ch. 7.4.3; a KB with F14 upper14 lower14 left14 right14)",
+    )
     im.add_argument("--out", required=True, help="result .npz")
     im.add_argument("--config", default="image", help="image-solver preset or TOML file")
     im.add_argument(
@@ -709,6 +772,12 @@ def _add_solve_image(commands: argparse._SubParsersAction) -> None:
         help="retrieval on joint sets (ch. 7.4), robust to wrong joints",
     )
     im.add_argument("--robust-config", default="image_robust", help="robust preset or TOML file")
+    im.add_argument(
+        "--redetect",
+        type=int,
+        default=None,
+        help="with --detect: re-detections (default: the robust preset's redetections)",
+    )
     im.add_argument("--progress", action="store_true", help="progress lines on stderr")
     im.set_defaults(func=_solve_image)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..body.canonical import CANONICAL_JOINTS
 from ..errors import InputError
-from .detector import detect_joints, read_image
+from .detector import Detection, detect_joints, read_image
 from .lsp import LSP_JOINTS
 from .model import DetectorModel, load_model
 
@@ -43,6 +43,8 @@ class CanonicalJoints:
     relative : (14,) ``confidence`` over its maximum: 1 for the most confident joint.
     scale : the image was resized by this factor for the detector (1: not resized).
     image_size : (width, height) pixels of the given image.
+    detection : the detector's own result on the resized image (LSP order, its heat maps kept
+        for re-detection with other binaries, ``redetect``); None when not kept.
     """
 
     joint_names: tuple[str, ...]
@@ -51,6 +53,7 @@ class CanonicalJoints:
     relative: np.ndarray
     scale: float
     image_size: tuple[int, int]
+    detection: Detection | None = None
 
 
 def detection_scale(width: int, height: int, max_side: int, min_side: int) -> float:
@@ -110,5 +113,5 @@ def detect_canonical(
     top = float(confidence.max())
     relative = confidence / top if top > 0 else np.zeros_like(confidence)
     return CanonicalJoints(
-        tuple(canonical[i] for i in order), positions, confidence, relative, scale, (w, h)
+        tuple(canonical[i] for i in order), positions, confidence, relative, scale, (w, h), found
     )

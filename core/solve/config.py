@@ -228,7 +228,11 @@ class RobustImageConfig:
     (upper, upper14); unary_sigma: the width of a joint's evidence (eq. 7.13) as a share of the
     2D pose's rms radius; outlier_floor: the evidence below which a joint counts as wrong
     (eq. 7.12); weights: w_p, w_r, w_a of eq. 7.3; final_fit: "energies" (eq. 7.9) or "ch6"
-    (the ch. 6 solve, preset ``image``, of the refined 2D pose x_hat).
+    (the ch. 6 solve, preset ``image``, of the refined 2D pose x_hat); redetections: with a
+    detector's heat maps (``solve.redetection``), how often the 2D pose is detected again with
+    binaries from the kept retrieved poses and the whole solve re-run (sec. 7.4.3: 1 is the
+    seed's two iterations; the preset: 0, it lowers PCK on LSP photos);
+    redetect_binary_weight: those binaries' weight against the log unaries.
     """
 
     name: str = "image_robust"
@@ -253,6 +257,8 @@ class RobustImageConfig:
     final_fit: str = "energies"
     unary_sigma: float = 0.15
     outlier_floor: float = 0.05
+    redetections: int = 0
+    redetect_binary_weight: float = 1.0
     weights: tuple[float, float, float] = (0.55, 0.35, 0.065)  # projection, retrieved, limbs
 
 
@@ -272,6 +278,8 @@ ROBUST_IMAGE_SOLVER_SCHEMA = Table(
         "final_fit": one_of("energies", "ch6"),
         "unary_sigma": number(1e-6, 1e3),
         "outlier_floor": number(1e-9, 1.0),
+        "redetections": integer(0, 10),
+        "redetect_binary_weight": number(1e-6, 1e3),
         "weights": Table(keys={k: _WEIGHT for k in _ROBUST_WEIGHTS}, required=_ROBUST_WEIGHTS),
     },
     required=("weights", "joint_sets"),

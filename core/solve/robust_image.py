@@ -82,7 +82,10 @@ class RobustImagePose(ImagePose):
 
     joint_set: the inferred family (eq. 7.12); set_scores: {family: log posterior} of the last
     iteration; refined_points: (n, 2) x_hat in image pixels; outliers: (n,) bool, the given
-    joints judged wrong; iterations: retrievals run.
+    joints judged wrong; iterations: retrievals run; kept_projected: (K_w, n, 2) the kept
+    retrieved poses of the last retrieval projected by the inferred set's camera (the fit's),
+    image (right, up) pixels, and kept_weights: (K_w,) their weights (eq. 7.14): what a detector
+    re-detects with (``solve.redetection``).
     """
 
     joint_set: str
@@ -90,6 +93,8 @@ class RobustImagePose(ImagePose):
     refined_points: np.ndarray
     outliers: np.ndarray
     iterations: int
+    kept_projected: np.ndarray | None = None
+    kept_weights: np.ndarray | None = None
 
 
 def unaries(projected: np.ndarray, points: np.ndarray, confidences: np.ndarray, sigma: float):
@@ -176,15 +181,16 @@ def _checked_input(kb: KnowledgeBase, points_up, joint_names, confidences):
     return names, p, c
 
 
-def _retrieve_set(kb, family, fs, query, names, points, conf, sigma, config) -> SetRetrieval:
-    """Sec. 7.4.1 and eq. 7.7, 7.10, 7.13 for one joint set."""
+def _retrieve_set(kb, family, fs, query, names, points, conf, sigma, config) -> SetRetrieval | None:
+    """Sec. 7.4.1 and eq. 7.7, 7.10, 7.13 for one joint set; None when the set's joints are
+    all at one place (a detector that put a body half on one cell): it cannot retrieve."""
     col = {n: i for i, n in enumerate(names)}
     joints = kb.feature_joints[fs]
     pts = query[[col[j] for j in joints]]
     centroid = pts.mean(axis=0)
     radius = float(np.sqrt(np.mean(np.sum((pts - centroid) ** 2, axis=1))))
     if radius < 1e-9:
-        raise InputError("expected 2D joints with some extent, got all points at one place")
+        return None
     rows = _query(retriever_for(kb, fs), pts, config.k, config.search_eps)
     poses, cams = rows // kb.n_cameras, rows % kb.n_cameras
     az0, el0 = vote_view(kb.cameras, cams)
@@ -297,10 +303,11 @@ def solve_image_robust(
         sets = {}
         for family, candidates in config.joint_sets.items():
             fs = _complete_set(kb, candidates, present)
-            if fs is not None:
-                sets[family] = _retrieve_set(
-                    kb, family, fs, query, names, points, conf, sigma, config
-                )
+            if fs is None:
+                continue
+            found = _retrieve_set(kb, family, fs, query, names, points, conf, sigma, config)
+            if found is not None:
+                sets[family] = found
         if not sets:
             raise InputError(
                 f"expected the joints of one of the knowledge base's joint sets "
@@ -312,8 +319,9 @@ def solve_image_robust(
         x_hat, c_hat = refine(points, conf, projected, w, sigma, config.outlier_floor)
         query, query_conf = x_hat, np.ones(len(names))  # x_hat is complete
     outliers = (conf > 0) & (c_hat == 0)
+    kept_poses = {"kept_projected": projected, "kept_weights": w}
     if config.final_fit == "ch6":
-        return _ch6_result(kb, names, x_hat, sets, best, outliers, config, t0)
+        return _ch6_result(kb, names, x_hat, sets, best, outliers, config, t0, kept_poses)
     cam = sets[best].camera
     positions = aligned_positions(kb, poses, cams, cam.azimuth)  # one frame for the fit
     target = np.zeros((len(kb.joint_names), 2))
@@ -321,10 +329,10 @@ def solve_image_robust(
     idx = kb.joint_indices(names)
     target[idx], target_w[idx] = x_hat, c_hat
     fitted = _fit(kb, positions, w, cam, target, target_w, config)
-    return _result(kb, names, fitted, cam, sets, best, x_hat, outliers, config, t0)
+    return _result(kb, names, fitted, cam, sets, best, x_hat, outliers, config, t0, kept_poses)
 
 
-def _ch6_result(kb, names, x_hat, sets, best, outliers, config, t0) -> RobustImagePose:
+def _ch6_result(kb, names, x_hat, sets, best, outliers, config, t0, kept_poses) -> RobustImagePose:
     """``final_fit = "ch6"``: the ch. 6 solve of the refined 2D pose x_hat."""
     r = solve_image(kb, x_hat, names, load_image_config())
     fields = {f.name: getattr(r, f.name) for f in dataclasses.fields(ImagePose)}
@@ -336,10 +344,13 @@ def _ch6_result(kb, names, x_hat, sets, best, outliers, config, t0) -> RobustIma
         refined_points=x_hat,
         outliers=outliers,
         iterations=config.iterations,
+        **kept_poses,
     )
 
 
-def _result(kb, names, fitted, cam, sets, best, x_hat, outliers, config, t0) -> RobustImagePose:
+def _result(
+    kb, names, fitted, cam, sets, best, x_hat, outliers, config, t0, kept_poses
+) -> RobustImagePose:
     """The fitted positions on the knowledge base's skeleton (rotations from positions, FK)."""
     g = global_rotations_from_positions(fitted[None])
     local = local_from_global_rotations(np.asarray(kb.parents), g)[0]
@@ -372,6 +383,7 @@ def _result(kb, names, fitted, cam, sets, best, x_hat, outliers, config, t0) -> 
         refined_points=x_hat,
         outliers=np.asarray(outliers),
         iterations=config.iterations,
+        **kept_poses,
     )
 
 
