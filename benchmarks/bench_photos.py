@@ -9,7 +9,7 @@ writes a contact sheet of the first ``--sheet-n`` images (OpenCV drawing)::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_photos.py --kb out/kb_robust
         [--model core/detect/model/lsp_psm.npz] [--limit N] [--sheet benchmarks/photos_sheet.png]
-        [--binary-weight B] [--json out/photos.json]
+        [--binary-weight B] [--redetections 1] [--json out/photos.json]
 
 Contact sheet cells: the photo with the first detection (thin, orange) and the re-detection
 (thick; person's right blue, left red, centre white), beside the final 3D pose drawn from the
@@ -116,13 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--limit", type=int, default=0)
     parser.add_argument("--binary-weight", type=float, default=None)
+    parser.add_argument("--redetections", type=int, default=1, help="the preset has 0")
     parser.add_argument("--sheet", type=Path, default=None)
     parser.add_argument("--sheet-n", type=int, default=12)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     model = load_model(args.model)
-    config = load_robust_image_config()
+    config = dataclasses.replace(load_robust_image_config(), redetections=args.redetections)
     if args.binary_weight is not None:
         config = dataclasses.replace(config, redetect_binary_weight=args.binary_weight)
     kb = load_knowledge_base(args.kb)

@@ -267,9 +267,11 @@ def key_pose(obj: bpy.types.Object, result: SolveResult, scene_frame: float) -> 
 # --- joints found by the 2D detector ---------------------------------------------------------
 # Detect Joints remembers, per clip frame, where it put each joint and how confident it was, as
 # a JSON text on the clip (saved with the file, undone with the markers):
-#   clip["pose_from_video_detected"] = {"<clip frame>": {joint: [x, y, confidence, relative]}}
-# with x, y the marker's normalised clip coordinates. A marker still there keeps that confidence;
-# one the user moved, or clicked, is full confidence.
+#   clip["pose_from_video_detected"] = {"<clip frame>": {joint: [x, y, confidence, relative,
+#                                                                scale]}}
+# with x, y the marker's normalised clip coordinates and scale the factor the frame was resized
+# by for the detector (absent in files saved before it was kept: the default size). A marker
+# still there keeps that confidence; one the user moved, or clicked, is full confidence.
 DETECTED_PROP = "pose_from_video_detected"
 MOVED_PX = 0.5
 """A marker further than this (pixels) from where the detector put it was moved by the user."""
@@ -355,7 +357,7 @@ def place_detected(
         track = clip.tracking.tracks[name]
         track.use_custom_color = True
         track.color = confidence_colour(rel)
-        record[name] = [co[0], co[1], float(c), float(rel)]
+        record[name] = [co[0], co[1], float(c), float(rel), float(found.scale)]
         placed.append(name)
     _set_detected(clip, clip_frame, record)
     return placed, kept
@@ -389,3 +391,33 @@ def joint_confidences(clip: bpy.types.MovieClip, clip_frame: int, names) -> np.n
         if name in states and not states[name][1]:
             out[j] = states[name][0]
     return out
+
+
+def redetection_inputs(clip: bpy.types.MovieClip, clip_frame: int, points, names):
+    """What re-detection (``core.solve.redetection``) needs at a clip frame Detect Joints ran on:
+    the detection again (its heat maps; the frame resized as Detect Joints resized it), and the
+    joints now, in its joint order: pixels (x, y down; NaN where none), confidences, and which
+    the user placed (moved or clicked: held where they are).
+
+    points : (n, 2) the frame's joints, image (right, up) pixels (``image_points``); names :
+    their n canonical names.
+    """
+    record = detected_at(clip, clip_frame)
+    width, height = int(clip.size[0]), int(clip.size[1])
+    scale = next((e[4] for e in record.values() if len(e) > 4), None)
+    side = DEFAULT_MAX_SIDE if scale is None else max(1, round(scale * max(width, height)))
+    found = detect_on_frame(clip, clip_frame, side)
+    states = detected_states(clip, clip_frame)
+    col = {n: i for i, n in enumerate(names)}
+    px = np.full((len(found.joint_names), 2), np.nan)
+    conf = np.zeros(len(found.joint_names))
+    clicked = np.zeros(len(found.joint_names), bool)
+    for j, name in enumerate(found.joint_names):
+        if name not in col or not np.isfinite(points[col[name]]).all():
+            continue
+        x, up = points[col[name]]
+        px[j] = x, height - up
+        detected = name in states and not states[name][1]
+        conf[j] = states[name][0] if detected else 1.0
+        clicked[j] = not detected
+    return found, px, conf, clicked

@@ -24,13 +24,15 @@ import dataclasses
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, FloatVectorProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty, IntProperty
 
 from ...core.detect.joints import DEFAULT_MAX_SIDE
 from ...core.errors import InputError
 from ...core.knowledge.knowledge_base import KBSettings, KnowledgeBase
 from ...core.retarget.transfer import STILL
+from ...core.solve.config import load_robust_image_config
 from ...core.solve.image import solve_image
+from ...core.solve.redetection import solve_image_redetected
 from ...core.solve.result import SolveResult
 from ...core.solve.robust_image import solve_image_robust
 from .. import armature, preferences
@@ -306,6 +308,13 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     method: EnumProperty(name="Fit", items=FIT_METHODS, default="AUTO")
+    redetect: BoolProperty(
+        name="Re-detect",
+        description="Robust fit of detected joints: detect them again with the retrieved poses' "
+        "layout, then fit again (seed ch. 7.4.3; your markers stay). Off by default: on sports "
+        "photos it made the detector's joints worse",
+        default=False,
+    )
 
     @classmethod
     def poll(cls, context):
@@ -362,6 +371,10 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
             return solve_image(knowledge, points, names)
         if confidences is None:
             confidences = np.ones(len(names))
+        elif self.redetect:
+            found, px, conf, clicked = bridge.redetection_inputs(clip, clip_frame, points, names)
+            config = dataclasses.replace(load_robust_image_config(), redetections=1)
+            return solve_image_redetected(knowledge, found, px, conf, clicked, config).pose
         confidences = np.where(np.isfinite(points).all(axis=1), confidences, 0.0)
         return solve_image_robust(knowledge, points, names, confidences)
 

@@ -2,6 +2,7 @@
 Add Joint Markers seeded by the detector, and their bad images (real bpy, the shipped detector,
 a held-out LSP photo and a rendered mannequin frame)."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -159,6 +160,45 @@ def test_detect_drag_and_pose_from_image_runs_the_robust_fit(mannequin, empty_sc
         f"{others[0]:.3f}, baseline (mean of 64 nearest) {others[1]:.3f}"
     )
     assert error < 0.5  # measured 0.419 (py3.13); the all-14 fit 0.262, the baseline 0.383
+
+
+def test_pose_from_image_can_redetect_and_keeps_the_dragged_markers(mannequin, empty_scene):
+    import bpy
+
+    from core.body.canonical import CANONICAL_JOINTS
+    from core.solve.config import load_robust_image_config
+    from core.solve.redetection import solve_image_redetected
+    from pose_from_video import armature
+    from pose_from_video.image import bridge
+    from pose_from_video.image.operators import image_kb
+
+    clip = _load(mannequin.first_frame, empty_scene)
+    assert bpy.ops.pose_from_video.detect_joints() == {"FINISHED"}
+    assert all(len(e) == 5 for e in bridge.detected_at(clip, 1).values())  # the scale kept
+    truth = mannequin.skeleton_points[0]
+    w, h = clip.size
+    dragged = ("left_wrist", "right_ankle")
+    for name in dragged:  # the user drags two markers onto the body
+        x, y = truth[CANONICAL_JOINTS.index(name)]
+        clip.tracking.tracks[name].markers.find_frame(1, exact=True).co = (x / w, 1.0 - y / h)
+    before = _markers(clip)
+    points, names = bridge.image_points(clip, 1)
+    found, px, conf, clicked = bridge.redetection_inputs(clip, 1, points, names)
+    assert sorted(np.array(found.joint_names)[clicked]) == sorted(dragged)
+    assert np.all(conf[clicked] == 1.0) and np.all(conf[~clicked] < 1.0 + 1e-12)
+    assert bpy.ops.pose_from_video.pose_from_image(redetect=True) == {"FINISHED"}
+    obj = next(o for o in bpy.data.objects if armature.is_result_armature(o))
+    got = armature.positions_from_armature(obj, [1])[0]
+    config = dataclasses.replace(load_robust_image_config(), redetections=1)
+    r = solve_image_redetected(image_kb(bpy.context), found, px, conf, clicked, config)
+    expected = r.pose.positions
+    np.testing.assert_allclose(got - got[0], expected - expected[0], atol=2e-3)
+    for name in dragged:  # re-detection held them; the markers are all as they were
+        j = found.joint_names.index(name)
+        np.testing.assert_allclose(r.detections[-1].positions[j], px[j])
+    assert _markers(clip).keys() == before.keys()
+    for name, p in before.items():
+        np.testing.assert_allclose(_markers(clip)[name], p, atol=1e-6)
 
 
 @pytest.mark.parametrize("kind", ["grey", "tiny", "unreadable", "no person"])
