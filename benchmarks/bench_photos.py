@@ -9,7 +9,8 @@ writes a contact sheet of the first ``--sheet-n`` images (OpenCV drawing)::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_photos.py --kb out/kb_robust
         [--model core/detect/model/lsp_psm.npz] [--limit N] [--sheet benchmarks/photos_sheet.png]
-        [--binary-weight B] [--redetections 1] [--json out/photos.json]
+        [--binary-weight B] [--redetections 1] [--start detection|annotation]
+        [--json out/photos.json]
 
 Contact sheet cells: the photo with the first detection (thin, orange) and the re-detection
 (thick; person's right blue, left red, centre white), beside the final 3D pose drawn from the
@@ -117,6 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, default=0)
     parser.add_argument("--binary-weight", type=float, default=None)
     parser.add_argument("--redetections", type=int, default=1, help="the preset has 0")
+    parser.add_argument(
+        "--start",
+        choices=("detection", "annotation"),
+        default="detection",
+        help="annotation: a probe, iteration I starts from the annotated joints (confidence 0.5) "
+        "of the images with all 14 annotated",
+    )
     parser.add_argument("--sheet", type=Path, default=None)
     parser.add_argument("--sheet-n", type=int, default=12)
     parser.add_argument("--json", type=Path, default=None)
@@ -130,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     lsp = read_lsp(args.data)
     test = list(range(*model.metadata["held_out_indices"]))
     test = test[: args.limit] if args.limit else test
+    if args.start == "annotation":
+        test = [i for i in test if lsp.visible[i].all()]
     rows = {"detection (iteration I)": [], "re-detection (iteration II)": [],
             "refined x_hat, iteration I": [], "refined x_hat, iteration II": []}  # fmt: skip
     seconds = {"detect": [], "solve I": [], "redetect": [], "solve II": []}
@@ -148,8 +158,13 @@ def main(argv: list[str] | None = None) -> int:
         if not warm:  # load the kd-trees before the first timed solve
             solve_image_redetected(kb, found, config=config, model=model)
             warm = True
-        r = solve_image_redetected(kb, found, config=config, model=model)
         order = lsp_order(found.joint_names)
+        start = None
+        if args.start == "annotation":
+            start = np.zeros((14, 2))
+            start[order] = lsp.joints[i]
+        conf = None if start is None else np.full(14, 0.5)
+        r = solve_image_redetected(kb, found, start, conf, config=config, model=model)
         rows["detection (iteration I)"].append(r.detections[0].positions[order])
         rows["re-detection (iteration II)"].append(r.detections[-1].positions[order])
         rows["refined x_hat, iteration I"].append(_down(r.poses[0].refined_points, found)[order])
