@@ -23,7 +23,8 @@ score otherwise, 0 or NaN for a joint not given) and:
    detector with part maps (ch. 7.3's PSM) can pass its own function of the same signature
    (re-run with binaries from the projected poses, eq. 7.11) to ``solve_image_robust``.
 4. **Iteration** (sec. 7.4.3): x_hat is the query of the next retrieval (unaries stay those of
-   the input); two iterations.
+   the input); two iterations. With a detector's heat maps, ``solve.redetection`` also runs the
+   detector again between whole solves, with binaries from the kept poses (``kept_projected``).
 5. **Fit** (eq. 7.9): a PCA model of 18 components of the K_w weighted poses' positions,
    minimising 0.55 E_p + 0.35 E_r + 0.065 E_a (``robust_energies``) with L-BFGS; E_p over the
    joints x_hat keeps (weighted by their confidence), under the inferred set's camera.
@@ -83,9 +84,10 @@ class RobustImagePose(ImagePose):
     joint_set: the inferred family (eq. 7.12); set_scores: {family: log posterior} of the last
     iteration; refined_points: (n, 2) x_hat in image pixels; outliers: (n,) bool, the given
     joints judged wrong; iterations: retrievals run; kept_projected: (K_w, n, 2) the kept
-    retrieved poses of the last retrieval projected by the inferred set's camera (the fit's),
-    image (right, up) pixels, and kept_weights: (K_w,) their weights (eq. 7.14): what a detector
-    re-detects with (``solve.redetection``).
+    retrieved poses of the last retrieval projected by their set's camera (``merge =
+    "inferred"``: the inferred set's, which the fit uses), image (right, up) pixels, and
+    kept_weights: (K_w,) their weights (eq. 7.14): what a detector re-detects with
+    (``solve.redetection``).
     """
 
     joint_set: str
