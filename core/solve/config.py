@@ -66,6 +66,10 @@ class SolverConfig:
     # Neighbours whose body tilt (the root's up axis from vertical) is far from the previous
     # result's lose weight, exp(-(difference / tilt_gate_deg)^2); None: no gate (the seed).
     tilt_gate_deg: float | None = None
+    # Likewise for the heading (the root's turn about the vertical, in this frame's view): a
+    # person does not turn by tens of degrees between two frames, though the five F5 points of
+    # a figure turned by 30 degrees project much alike. None: no gate (the seed).
+    heading_gate_deg: float | None = None
     # Frames retrieved and kept at a time (core/solve/windows.py): memory is bounded by this, not
     # by the clip's length (about 0.2 MiB per frame of it at k = 4096); the result is the same.
     stream_frames: int = 256
@@ -119,6 +123,7 @@ VIDEO_SOLVER_SCHEMA = Table(
         "camera_sigma": number(1e-3, 1e4, "frames"),
         "kernel_neighbours": _KERNEL,
         "tilt_gate_deg": number(1e-3, 360.0, "degrees"),
+        "heading_gate_deg": number(1e-3, 360.0, "degrees"),
         "stream_frames": integer(1, 1_000_000),
     },
     required=("weights",),

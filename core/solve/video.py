@@ -261,6 +261,9 @@ def _frame_problem(fit: _FrameFit, t: int, p: np.ndarray, c: np.ndarray, w: np.n
         w = _tilt_gated(
             w, _tilt_deg(nb_rot[:, 0]), _tilt_deg(fit.rotations[t - 1, 0]), config.tilt_gate_deg
         )
+    if config.heading_gate_deg is not None and t >= 1:
+        previous = _in_view(fit.rotations[t - 1], cam.azimuth[t] - cam.azimuth[t - 1], nb_rot[0])
+        w = _heading_gated(w, nb_rot[:, 0], previous[0], config.heading_gate_deg)
     model = fit_local_model(nb_rot, w, config.n_components)
     ref_q = model.mean.reshape(-1, 4)
     nb_rot = align_hemisphere(nb_rot, ref_q)
@@ -336,6 +339,16 @@ def _tilt_gated(w: np.ndarray, tilt: np.ndarray, previous: float, scale_deg: flo
     body cannot turn upside down between two frames, though from straight above an upright and
     an upside-down figure project alike. Keeps the weights if the gate would remove them all."""
     gated = w * np.exp(-(((tilt - previous) / scale_deg) ** 2))
+    return gated if gated.max() > 1e-3 * max(w.max(), 1e-12) else w
+
+
+def _heading_gated(w: np.ndarray, q: np.ndarray, previous: np.ndarray, scale_deg: float):
+    """Neighbour weights (K,) times a Gaussian of the heading change of their root rotations q
+    (K, 4) from the previous result's (4,), both in this frame's view. Keeps the weights if the
+    gate would remove them all."""
+    turn = np.degrees(quat.yaw_about_z(q) - quat.yaw_about_z(previous))
+    turn = (turn + 180.0) % 360.0 - 180.0
+    gated = w * np.exp(-((turn / scale_deg) ** 2))
     return gated if gated.max() > 1e-3 * max(w.max(), 1e-12) else w
 
 

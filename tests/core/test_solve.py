@@ -14,10 +14,11 @@ import pytest
 from core.body.canonical import CANONICAL_JOINTS
 from core.errors import InputError
 from core.evaluation.metrics import mean_joint_error_cm
+from core.evaluation.plausibility import heading_steps_deg
 from core.formats.tracks import Tracks
 from core.solve.config import load_solver_config
 from core.solve.neighbours import WeightedNeighbours, retrieve
-from core.solve.video import _tilt_deg, _tilt_gated, solve_motion
+from core.solve.video import _heading_gated, _tilt_deg, _tilt_gated, solve_motion
 
 CH5 = load_solver_config("ch5").with_k(512)
 FEET = [CANONICAL_JOINTS.index(n) for n in ("left_ankle", "right_ankle", "left_foot", "right_foot")]
@@ -303,6 +304,47 @@ def test_tilt_gate_keeps_the_body_upright_against_upside_down_neighbours(solver_
     # measured: no gate 173 deg, 37.2 cm; gate 12.5 deg, 5.7 cm (2.2 cm with the true neighbours)
     assert tilt[None] > 120 and err[None] > 20
     assert tilt[45.0] < 30 and err[45.0] < 8
+
+
+def test_heading_gate_weighs_neighbours_by_their_turn_from_the_last_result():
+    def yawed(deg):
+        return np.array([np.cos(np.radians(deg / 2)), 0.0, 0.0, np.sin(np.radians(deg / 2))])
+
+    w = np.array([1.0, 0.5, 1.0])
+    q = np.stack([yawed(170.0), yawed(-175.0), yawed(100.0)])  # 15 and 25 deg across +-180
+    gated = _heading_gated(w, q, yawed(-175.0 + 360.0 - 0.0), 15.0)
+    np.testing.assert_allclose(gated, [np.exp(-1.0), 0.5, np.exp(-((85 / 15) ** 2))], rtol=1e-9)
+    # a gate that would remove every neighbour keeps the weights instead
+    np.testing.assert_array_equal(_heading_gated(w, q, yawed(0.0), 1.0), w)
+
+
+def test_heading_gate_holds_the_heading_against_neighbours_turned_every_other_frame(
+    solver_kb, held_out
+):
+    """The five F5 points of a figure turned by tens of degrees project much alike. Here the
+    best half of the neighbours of every other frame from frame 10 on are seen from a camera
+    60 degrees round: without the gate the heading swings with them, with it it holds."""
+    pfv = load_solver_config("pfv").with_k(512)
+    assert pfv.heading_gate_deg == 15.0 and CH5.heading_gate_deg is None
+    tracks = held_out.tracks(30.0, 20.0)
+    nb = retrieve(solver_kb, tracks, pfv)
+    cams = np.asarray(solver_kb.cameras)
+    turned = np.array(
+        [np.flatnonzero((cams[:, 1] == el) & (cams[:, 0] == (az + 60.0) % 360.0))[0]
+         for az, el in cams]
+    )  # fmt: skip
+    sel = np.zeros(nb.cameras.shape, bool)
+    sel[10::2, :128] = True
+    nb.cameras[sel] = turned[nb.cameras[sel]]
+    nb.weights[sel] = nb.weights.max()
+    steps, err = {}, {}
+    for gate in (None, 15.0):
+        result = solve_motion(solver_kb, tracks, replace(pfv, heading_gate_deg=gate), neighbours=nb)
+        steps[gate] = heading_steps_deg(result.positions, result.joint_names)[10:]
+        err[gate] = mean_joint_error_cm(result.normalised, held_out.truth)
+    # measured: largest step without the gate 53 deg (2.85 cm), with it 8.7 deg (2.62 cm)
+    assert steps[None].max() > 30 and steps[15.0].max() < 15
+    assert err[15.0] < err[None]
 
 
 def test_progress_covers_retrieval_then_frames_and_cancels_in_retrieval(solver_kb, held_out):
