@@ -129,9 +129,8 @@ def row(name: str, tracks: Tracks, reference: Tracks, kb, config) -> dict:
     t0 = time.perf_counter()
     result = solve_motion(kb, tracks, config)
     seconds = time.perf_counter() - t0
-    height = reference.image_size[1]
     names = reference.joint_names
-    proj = plausibility.projected_points(result, names, height)
+    proj = plausibility.projected_points(result, names, reference.image_size)
     agree = plausibility.agreement(proj, reference.points)
     tracked = [n in tracks.joint_names for n in names]
     out = {"row": name, "tracked": list(tracks.joint_names), "solve_s": round(seconds, 1)}

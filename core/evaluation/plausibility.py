@@ -17,7 +17,6 @@ their joint names, or image points in pixels (x right, y down, NaN where missing
 
 import numpy as np
 
-from ..body.projection import camera_axes
 from ..errors import InputError
 
 
@@ -92,15 +91,11 @@ def foot_skate_cm_s(
     return float(100.0 * v.mean()) if len(v) else float("nan")
 
 
-def projected_points(result, joint_names, image_height: float) -> np.ndarray:
+def projected_points(result, joint_names, image_size: tuple[int, int]) -> np.ndarray:
     """(F, n, 2) pixels (x right, y down) of the joints ``joint_names`` of a ``SolveResult``
-    through its per-frame scaled orthographic camera (the solve's own projection)."""
+    through its per-frame camera (``SolveResult.projected_px``)."""
     idx = [_index(result.joint_names, n, "result joint_names") for n in joint_names]
-    cam = np.asarray(result.camera)
-    axes = camera_axes(np.zeros(len(cam)), cam[:, 1])  # (F, 2, 3): the heading is in the pose
-    up = np.einsum("fjk,fdk->fjd", result.root_relative[:, idx], axes) * cam[:, 2, None, None]
-    up += cam[:, None, 3:5]
-    return np.stack([up[..., 0], image_height - up[..., 1]], axis=-1)
+    return result.projected_px(image_size)[:, idx]
 
 
 def body_height_px(reference: np.ndarray) -> np.ndarray:
