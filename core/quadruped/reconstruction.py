@@ -43,6 +43,7 @@ from ..errors import InputError
 from ..solve.camera import fit_scale_and_root, vote_views
 from .knowledge_base import QuadrupedKB
 from .marker_model import fit_marker_model
+from .motion_match import MOTION_STEP, MOTION_WINDOW, motion_rerank, window_offsets
 from .normalisation import normalise_poses, rotation_z
 from .retrieval import K_NEIGHBOURS, LNG_WINDOW, lng_select, retriever_2d
 
@@ -66,6 +67,11 @@ class QuadrupedSolverConfig:
     tracked, V = 14, 1 cm) a pool of 1024 gained 50 % over the baseline against 38 % without
     (walk 39 / trot 58 / canter 48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per
     second against 201 on the loaded machine.
+    motion_window, motion_step: rerank the pool by how the candidates' clip frames p, p - s, ...
+    p - w fit the tracks of frames t, t - s, ..., t - w (``motion_match``), w = motion_window
+    frames, s = motion_step; 0: the current frame only; None: w = 20 (s = 5) with only the
+    feature markers tracked, 0 with more (chosen on the validation clips, table in
+    ``benchmarks/QUADRUPED_RESULTS.md``).
     control: "tracked" (every tracked marker in the control term and the scale fit) or
     "features" (the feature markers only, the seed's). n_components and control_sigma_m left
     None take the defaults of the markers in the control term (``resolved``): V = 6 and 3 cm
@@ -80,6 +86,8 @@ class QuadrupedSolverConfig:
     k: int = K_NEIGHBOURS
     k_hat: int = K_NEIGHBOURS
     window: int = LNG_WINDOW
+    motion_window: int | None = None
+    motion_step: int = MOTION_STEP
     n_components: int | None = None
     w_prior: float = 1.0
     w_control: float = 0.75
@@ -98,6 +106,7 @@ class QuadrupedSolverConfig:
             raise InputError(f"expected rerank_pool a whole number >= 0, got {self.rerank_pool!r}")
         if self.rerank_pool < 0:
             raise InputError(f"expected rerank_pool a whole number >= 0, got {self.rerank_pool!r}")
+        window_offsets(0 if self.motion_window is None else self.motion_window, self.motion_step)
         for name in ("k", "k_hat", "window", "n_components", "min_neighbours"):
             value = getattr(self, name)
             if value is None and name == "n_components":
@@ -233,6 +242,34 @@ def rerank_neighbours(kb: QuadrupedKB, ctrl, cidx, poses, cameras, valid, k: int
     return out_p, out_c, out_d
 
 
+def solve_neighbours(kb: QuadrupedKB, feat, ctrl, cidx, config) -> tuple:
+    """The solve's K neighbours per frame: the ``rerank_pool`` nearest (pose, camera) rows on
+    the (M, F, 2) feature tracks ``feat``, reranked to ``config.k`` by the motion window over the
+    (M, C, 2) control tracks ``ctrl`` of markers ``cidx`` (``motion_match.motion_rerank``; with
+    ``motion_window`` 0 by the current frame alone, ``rerank_neighbours``, when more than the
+    feature markers are tracked), or the k nearest on F5 (a pool of 0).
+
+    Returns
+    -------
+    poses, cameras, distances (M, k) and valid (M,), as ``retrieve_neighbours``.
+    """
+    k = min(config.k, kb.n_poses * kb.n_cameras)
+    window = config.motion_window
+    if window is None:
+        window = MOTION_WINDOW if ctrl.shape[1] <= feat.shape[1] else 0
+    motion = window > 0
+    rerank = config.rerank_pool > k and (motion or ctrl.shape[1] > feat.shape[1])
+    pool = min(config.rerank_pool, kb.n_poses * kb.n_cameras) if rerank else k
+    poses, cameras, distances, valid = retrieve_neighbours(kb, feat, pool)
+    if rerank and motion:
+        poses, cameras, distances = motion_rerank(
+            kb, ctrl, cidx, poses, cameras, valid, k, window, config.motion_step
+        )
+    elif rerank:
+        poses, cameras, distances = rerank_neighbours(kb, ctrl, cidx, poses, cameras, valid, k)
+    return poses, cameras, distances, valid
+
+
 def aligned_neighbours(kb: QuadrupedKB, poses, cameras, azimuth: float) -> np.ndarray:
     """(K, n_markers, 3) neighbour poses turned from their cameras' azimuths to ``azimuth``."""
     turn = np.radians(azimuth - kb.cameras[cameras, 0])
@@ -266,12 +303,7 @@ def solve_quadruped(
     markers = next(iter(kb.feature_joints.values()))
     ctrl, cidx = control_tracks(kb, points, marker_names, config)
     config = config.resolved(len(cidx), len(markers))
-    k = min(config.k, kb.n_poses * kb.n_cameras)
-    rerank = config.rerank_pool > k and len(cidx) > len(markers)
-    pool = min(config.rerank_pool, kb.n_poses * kb.n_cameras) if rerank else k
-    poses, cameras, distances, valid = retrieve_neighbours(kb, feat, pool)
-    if rerank:
-        poses, cameras, distances = rerank_neighbours(kb, ctrl, cidx, poses, cameras, valid, k)
+    poses, cameras, distances, valid = solve_neighbours(kb, feat, ctrl, cidx, config)
     if not valid.any():
         raise InputError(
             f"expected at least one frame with every feature marker {list(markers)} tracked, "
