@@ -79,24 +79,32 @@ def test_marker_model_round_trip():
 
 @needs_data
 @pytest.mark.parametrize(
-    ("control", "at_most", "worst_cm"),
-    # Measured (sums over the four views, cm): features 11.67 against 15.08 for the baseline
-    # (23 % better), tracked (all 17 markers, reranked) 6.65 (56 %); the worst view 5.36 and
-    # 1.94 cm.
-    [("features", 0.85, 6.0), ("tracked", 0.55, 2.5)],
+    ("control", "motion_window", "at_most", "worst_cm", "view_deg"),
+    # Measured (sums over the four views, cm): features, the current frame only (the seed's
+    # solve) 11.67 against 15.08 for the baseline (23 % better), tracked (all 17 markers,
+    # reranked) 6.65 (56 %); the worst view 5.36 and 1.94 cm. Features with the default motion
+    # window (motion_match.py) 13.74 (9 %), worst view 7.15 cm, view off by up to 16.4 degrees
+    # (median per view): on this knowledge base of 6 clips few candidates share the held-out
+    # walk's motion, and the window loses; on the benchmark's 37 clips it wins (F5 tracked,
+    # benchmarks/QUADRUPED_RESULTS.md).
+    [
+        ("features", 0, 0.85, 6.0, 12.0),
+        ("features", None, 0.95, 8.0, 18.0),
+        ("tracked", None, 0.55, 2.5, 12.0),
+    ],
 )
 def test_the_solve_beats_the_naive_baseline_on_a_held_out_clip(
-    small_kb, held_out, control, at_most, worst_cm
+    small_kb, held_out, control, motion_window, at_most, worst_cm, view_deg
 ):
     truth = normalise_poses(held_out.positions, small_kb.marker_set)[0]
-    config = QuadrupedSolverConfig(control=control)
+    config = QuadrupedSolverConfig(control=control, motion_window=motion_window)
     solve, base = [], []
     for az, el in VIEWS:
         tracks = synthetic_tracks(truth, az, el, noise_px=1.0, rng=np.random.default_rng(0))
         result = solve_quadruped(small_kb, tracks, small_kb.marker_names, config, fps=30.0)
         assert result.solved.all()
         d_az = np.abs((result.azimuth - az + 180.0) % 360.0 - 180.0)
-        assert np.median(d_az) < 12.0  # the view is voted right
+        assert np.median(d_az) < view_deg  # the view is voted right
         solve.append(per_frame_error_cm(result.positions, truth).mean())
         base.append(
             per_frame_error_cm(
