@@ -106,6 +106,7 @@ def motion_rerank(
     valid = np.asarray(valid, dtype=bool)
     marks = np.asarray(kb.positions[:, np.asarray(marker_index)], dtype=np.float64)  # (N, n, 3)
     first = np.arange(kb.n_poses) - np.asarray(kb.frame_of_pose, dtype=np.int64)
+    all_axes = camera_axes(kb.cameras[:, 0], kb.cameras[:, 1])  # (C, 2, 3)
     back = np.minimum(offsets[None], (np.arange(m) - run_starts(valid))[:, None])  # (M, J)
     out_p = np.full((m, k), -1, dtype=np.int64)
     out_c = np.full((m, k), -1, dtype=np.int64)
@@ -116,9 +117,7 @@ def motion_rerank(
         target = normalise_windows(track[:, seen])
         p = poses[t]
         frames = np.maximum(p[:, None] - back[t][None], first[p][:, None])  # (P, J)
-        cams = kb.cameras[cameras[t]]
-        axes = camera_axes(cams[:, 0], cams[:, 1])  # (P, 2, 3)
-        proj = np.einsum("pjnx,pdx->pjnd", marks[frames][:, :, seen], axes)
+        proj = np.einsum("pjnx,pdx->pjnd", marks[frames][:, :, seen], all_axes[cameras[t]])
         d = np.sum((normalise_windows(proj) - target) ** 2, axis=(1, 2, 3))
         best = np.argpartition(d, k - 1)[:k] if k < len(d) else np.arange(len(d))
         best = best[np.argsort(d[best], kind="stable")]
