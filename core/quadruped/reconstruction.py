@@ -61,17 +61,20 @@ class QuadrupedSolverConfig:
     28 views): V = 6 against 4 / 8 / 12 / 20, sigma_c = 3 cm against 0.3 / 1 / 2 / 5 / 100 cm,
     sigma_s = 3 cm against 0.3 / 1 cm, a view window of 10 degrees against 5 / 20 / 360 (all
     neighbours), all K nodes kept by the graph (k_hat 64 lost 27 % on sitting and standing).
-    rerank_pool: with more than the feature markers tracked, retrieve this many (pose, camera)
-    rows on F5 and keep the k whose projection of every tracked marker is nearest the tracks
-    (``rerank_neighbours``); 0: the k nearest on F5 alone. On the validation clips (every marker
+    rerank_pool: with more than the feature markers tracked, or a motion window, retrieve this
+    many (pose, camera) rows on F5 and keep the k whose projection of every tracked marker is
+    nearest the tracks (``rerank_neighbours``) or whose recent past is (``motion_rerank``); 0:
+    the k nearest on F5 alone. On the validation clips (every marker
     tracked, V = 14, 1 cm) a pool of 1024 gained 50 % over the baseline against 38 % without
     (walk 39 / trot 58 / canter 48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per
     second against 201 on the loaded machine.
     motion_window, motion_step: rerank the pool by how the candidates' clip frames p, p - s, ...
     p - w fit the tracks of frames t, t - s, ..., t - w (``motion_match``), w = motion_window
-    frames, s = motion_step; 0: the current frame only; None: w = 20 (s = 5) with only the
-    feature markers tracked, 0 with more (chosen on the validation clips, table in
-    ``benchmarks/QUADRUPED_RESULTS.md``).
+    frames, s = motion_step; 0: the current frame only; None: w = 20 (s = 5) when the control
+    term has the feature markers alone (F5 tracked, or control "features"), 0 with more. Chosen
+    on the validation clips (8 views, F5 tracked): 26 % better than the baseline overall
+    against 9 % without; with every marker tracked the window gained nothing (52 %) at a
+    quarter of the speed (table in ``benchmarks/QUADRUPED_RESULTS.md``).
     control: "tracked" (every tracked marker in the control term and the scale fit) or
     "features" (the feature markers only, the seed's). n_components and control_sigma_m left
     None take the defaults of the markers in the control term (``resolved``): V = 6 and 3 cm

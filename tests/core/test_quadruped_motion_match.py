@@ -44,7 +44,7 @@ def _base_pose() -> np.ndarray:
 @pytest.fixture(scope="module")
 def still_and_moving():
     """A knowledge base of a dog standing still (1 mm jitter) and one whose head and paws move
-    steadily through that very pose (exactly at its frame 30), and the still pose's normalised form."""
+    steadily through that very pose (exactly at its frame 30); and the pose, normalised."""
     rng = np.random.default_rng(0)
     base = _base_pose()
     still = base + rng.normal(scale=0.001, size=(60, SET.n_markers, 3))
