@@ -64,10 +64,10 @@ class QuadrupedSolverConfig:
     rerank_pool: with more than the feature markers tracked, or a motion window, retrieve this
     many (pose, camera) rows on F5 and keep the k whose projection of every tracked marker is
     nearest the tracks (``rerank_neighbours``) or whose recent past is (``motion_rerank``); 0:
-    the k nearest on F5 alone. On the validation clips (every marker
-    tracked, V = 14, 1 cm) a pool of 1024 gained 50 % over the baseline against 38 % without
-    (walk 39 / trot 58 / canter 48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per
-    second against 201 on the loaded machine.
+    the k nearest on F5 alone. On the validation clips (every marker tracked, V = 14, 1 cm) a
+    pool of 1024 gained 50 % over the baseline against 38 % without (walk 39 / trot 58 / canter
+    48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per second against 201 on the
+    loaded machine.
     motion_window, motion_step: rerank the pool by how the candidates' clip frames p, p - s, ...
     p - w fit the tracks of frames t, t - s, ..., t - w (``motion_match``), w = motion_window
     frames, s = motion_step; 0: the current frame only; None: w = 20 (s = 5) when the control
@@ -246,11 +246,14 @@ def rerank_neighbours(kb: QuadrupedKB, ctrl, cidx, poses, cameras, valid, k: int
 
 
 def solve_neighbours(kb: QuadrupedKB, feat, ctrl, cidx, config) -> tuple:
-    """The solve's K neighbours per frame: the ``rerank_pool`` nearest (pose, camera) rows on
-    the (M, F, 2) feature tracks ``feat``, reranked to ``config.k`` by the motion window over the
-    (M, C, 2) control tracks ``ctrl`` of markers ``cidx`` (``motion_match.motion_rerank``; with
-    ``motion_window`` 0 by the current frame alone, ``rerank_neighbours``, when more than the
-    feature markers are tracked), or the k nearest on F5 (a pool of 0).
+    """The solve's k neighbours per frame.
+
+    The ``rerank_pool`` nearest (pose, camera) rows on the (M, F, 2) feature tracks ``feat``,
+    reranked to ``config.k``: by the motion window over the (M, C, 2) control tracks ``ctrl`` of
+    markers ``cidx`` when the window is on (``motion_match.motion_rerank``; by default when the
+    control term has the feature markers alone); else, with more markers than those, by the
+    current frame's projection of all of them (``rerank_neighbours``). The k nearest on F5
+    alone when neither applies or ``rerank_pool`` <= k.
 
     Returns
     -------
