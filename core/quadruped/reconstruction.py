@@ -44,6 +44,7 @@ from ..solve.camera import fit_scale_and_root, vote_views
 from .knowledge_base import QuadrupedKB
 from .known_poses import QuadrupedKnownPoses, anchored_view
 from .marker_model import fit_marker_model
+from .motion_match import MOTION_STEP, MOTION_WINDOW, motion_rerank, window_offsets
 from .normalisation import normalise_poses, rotation_z
 from .retrieval import K_NEIGHBOURS, LNG_WINDOW, lng_select, retriever_2d
 
@@ -61,12 +62,20 @@ class QuadrupedSolverConfig:
     28 views): V = 6 against 4 / 8 / 12 / 20, sigma_c = 3 cm against 0.3 / 1 / 2 / 5 / 100 cm,
     sigma_s = 3 cm against 0.3 / 1 cm, a view window of 10 degrees against 5 / 20 / 360 (all
     neighbours), all K nodes kept by the graph (k_hat 64 lost 27 % on sitting and standing).
-    rerank_pool: with more than the feature markers tracked, retrieve this many (pose, camera)
-    rows on F5 and keep the k whose projection of every tracked marker is nearest the tracks
-    (``rerank_neighbours``); 0: the k nearest on F5 alone. On the validation clips (every marker
-    tracked, V = 14, 1 cm) a pool of 1024 gained 50 % over the baseline against 38 % without
-    (walk 39 / trot 58 / canter 48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per
-    second against 201 on the loaded machine.
+    rerank_pool: with more than the feature markers tracked, or a motion window, retrieve this
+    many (pose, camera) rows on F5 and keep the k whose projection of every tracked marker is
+    nearest the tracks (``rerank_neighbours``) or whose recent past is (``motion_rerank``); 0:
+    the k nearest on F5 alone. On the validation clips (every marker tracked, V = 14, 1 cm) a
+    pool of 1024 gained 50 % over the baseline against 38 % without (walk 39 / trot 58 / canter
+    48 / other 50 % against 22 / 51 / 36 / 37 %), at 69 frames per second against 201 on the
+    loaded machine.
+    motion_window, motion_step: rerank the pool by how the candidates' clip frames p, p - s, ...
+    p - w fit the tracks of frames t, t - s, ..., t - w (``motion_match``), w = motion_window
+    frames, s = motion_step; 0: the current frame only; None: w = 20 (s = 5) when the control
+    term has the feature markers alone (F5 tracked, or control "features"), 0 with more. Chosen
+    on the validation clips (8 views, F5 tracked): 26 % better than the baseline overall
+    against 9 % without; with every marker tracked the window gained nothing (52 %) at a
+    quarter of the speed (table in ``benchmarks/QUADRUPED_RESULTS.md``).
     control: "tracked" (every tracked marker in the control term and the scale fit) or
     "features" (the feature markers only, the seed's). n_components and control_sigma_m left
     None take the defaults of the markers in the control term (``resolved``): V = 6 and 3 cm
@@ -87,6 +96,8 @@ class QuadrupedSolverConfig:
     k: int = K_NEIGHBOURS
     k_hat: int = K_NEIGHBOURS
     window: int = LNG_WINDOW
+    motion_window: int | None = None
+    motion_step: int = MOTION_STEP
     n_components: int | None = None
     w_prior: float = 1.0
     w_control: float = 0.75
@@ -109,6 +120,7 @@ class QuadrupedSolverConfig:
             raise InputError(f"expected rerank_pool a whole number >= 0, got {self.rerank_pool!r}")
         if self.rerank_pool < 0:
             raise InputError(f"expected rerank_pool a whole number >= 0, got {self.rerank_pool!r}")
+        window_offsets(0 if self.motion_window is None else self.motion_window, self.motion_step)
         for name in ("k", "k_hat", "window", "n_components", "min_neighbours"):
             value = getattr(self, name)
             if value is None and name == "n_components":
@@ -258,6 +270,37 @@ def rerank_neighbours(kb: QuadrupedKB, ctrl, cidx, poses, cameras, valid, k: int
     return out_p, out_c, out_d
 
 
+def solve_neighbours(kb: QuadrupedKB, feat, ctrl, cidx, config) -> tuple:
+    """The solve's k neighbours per frame.
+
+    The ``rerank_pool`` nearest (pose, camera) rows on the (M, F, 2) feature tracks ``feat``,
+    reranked to ``config.k``: by the motion window over the (M, C, 2) control tracks ``ctrl`` of
+    markers ``cidx`` when the window is on (``motion_match.motion_rerank``; by default when the
+    control term has the feature markers alone); else, with more markers than those, by the
+    current frame's projection of all of them (``rerank_neighbours``). The k nearest on F5
+    alone when neither applies or ``rerank_pool`` <= k.
+
+    Returns
+    -------
+    poses, cameras, distances (M, k) and valid (M,), as ``retrieve_neighbours``.
+    """
+    k = min(config.k, kb.n_poses * kb.n_cameras)
+    window = config.motion_window
+    if window is None:
+        window = MOTION_WINDOW if ctrl.shape[1] <= feat.shape[1] else 0
+    motion = window > 0
+    rerank = config.rerank_pool > k and (motion or ctrl.shape[1] > feat.shape[1])
+    pool = min(config.rerank_pool, kb.n_poses * kb.n_cameras) if rerank else k
+    poses, cameras, distances, valid = retrieve_neighbours(kb, feat, pool)
+    if rerank and motion:
+        poses, cameras, distances = motion_rerank(
+            kb, ctrl, cidx, poses, cameras, valid, k, window, config.motion_step
+        )
+    elif rerank:
+        poses, cameras, distances = rerank_neighbours(kb, ctrl, cidx, poses, cameras, valid, k)
+    return poses, cameras, distances, valid
+
+
 def aligned_neighbours(kb: QuadrupedKB, poses, cameras, azimuth: float) -> np.ndarray:
     """(K, n_markers, 3) neighbour poses turned from their cameras' azimuths to ``azimuth``."""
     turn = np.radians(azimuth - kb.cameras[cameras, 0])
@@ -297,12 +340,7 @@ def solve_quadruped(
     markers = next(iter(kb.feature_joints.values()))
     ctrl, cidx = control_tracks(kb, points, marker_names, config)
     config = config.resolved(len(cidx), len(markers))
-    k = min(config.k, kb.n_poses * kb.n_cameras)
-    rerank = config.rerank_pool > k and len(cidx) > len(markers)
-    pool = min(config.rerank_pool, kb.n_poses * kb.n_cameras) if rerank else k
-    poses, cameras, distances, valid = retrieve_neighbours(kb, feat, pool)
-    if rerank:
-        poses, cameras, distances = rerank_neighbours(kb, ctrl, cidx, poses, cameras, valid, k)
+    poses, cameras, distances, valid = solve_neighbours(kb, feat, ctrl, cidx, config)
     if not valid.any():
         raise InputError(
             f"expected at least one frame with every feature marker {list(markers)} tracked, "
