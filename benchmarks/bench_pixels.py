@@ -30,6 +30,9 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.addon import install as install_addon  # noqa: E402
+
 DATA = ROOT.parent / "shared" / "data"
 # clip: (bvh, first MoCap frames rendered, one image each)
 CLIPS = {
@@ -40,17 +43,6 @@ CLIPS = {
 AZIMUTHS = (30.0, 100.0, 190.0, 260.0)  # from the walking direction
 ELEVATION = 8.0
 SIZE = (320, 240)
-
-
-def _install() -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "_pose_from_video_standalone", ROOT / "pose_from_video" / "_standalone.py"
-    )
-    standalone = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(standalone)
-    standalone.install()
 
 
 def rendered(out: Path) -> list[dict]:
@@ -83,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "bench_pixels")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    _install()
+    install_addon()
     import cv2
 
     from core.body.canonical import CANONICAL_JOINTS

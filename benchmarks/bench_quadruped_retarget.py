@@ -29,19 +29,10 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.addon import install as install_addon  # noqa: E402
+
 # clip: its first frame at 30 fps (dog_clips_info.txt's trim start: the dog stands before it)
 CLIPS = {"D1_009_KAN01_001": 0, "D1_010_KAN01_001": 200, "D1_047_KAN01_001": 164}
-
-
-def _install() -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "_pose_from_video_standalone", ROOT / "pose_from_video" / "_standalone.py"
-    )
-    standalone = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(standalone)
-    standalone.install()
 
 
 def _row(clip, kind, n_frames, contact: dict) -> str:
@@ -82,7 +73,7 @@ def main() -> None:
     parser.add_argument("--contact-height", type=float, default=None, help="metres")
     parser.add_argument("--contact-speed", type=float, default=None, help="m/s")
     args = parser.parse_args()
-    _install()
+    install_addon()
     import importlib
 
     import bpy

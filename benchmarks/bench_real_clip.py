@@ -107,10 +107,9 @@ def blender_tracks(first: Path, reference: Tracks) -> Tracks:
     """Blender's tracker (Track Joint Markers) from the detector's F5 on the first frame."""
     import bpy
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench_tracking import _install
+    from benchmarks.addon import install
 
-    _install()
+    install()
     import pose_from_video
     from pose_from_video.demo_render import load_movie_clip
     from pose_from_video.video import bridge

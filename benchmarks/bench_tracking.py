@@ -34,17 +34,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-
-def _install() -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "_pose_from_video_standalone", ROOT / "pose_from_video" / "_standalone.py"
-    )
-    standalone = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(standalone)
-    standalone.install()
-
+from benchmarks.addon import install as install_addon  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
 F5 = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
@@ -201,7 +191,7 @@ def main(argv=None) -> int:
     p.add_argument("--png", default=str(ROOT / "benchmarks" / "tracking_worst_frame.png"))
     p.add_argument("--preset", default="pfv")
     args = p.parse_args(argv)
-    _install()
+    install_addon()
     from core.knowledge.knowledge_base import KBSettings, load_or_build
     from core.solve.config import load_solver_config
 
