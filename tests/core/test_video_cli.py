@@ -101,10 +101,16 @@ def test_a_corrupt_track_file_exits_2_and_writes_nothing(kb_folder, tmp_path, ca
     assert [p.name for p in tmp_path.iterdir()] == ["bad.json"]
 
 
-def test_ctrl_c_stops_and_keeps_nothing(kb_folder, track_file, tmp_path):
+def test_ctrl_c_stops_and_keeps_nothing(kb_folder, track_file, tmp_path_factory, tmp_path):
+    # the walk eight times over: the interrupt, sent at the first frame's progress line, must
+    # find frames left to solve however fast the machine is
+    doc = json.loads(track_file.read_text())
+    doc["frames"] = doc["frames"] * 8
+    long_file = tmp_path_factory.mktemp("long") / "walk8.json"
+    long_file.write_text(json.dumps(doc))
     out = tmp_path / "r.npz"
     command = [sys.executable, "-m", "core", "solve", "video", "--kb", str(kb_folder)]
-    command += ["--tracks", str(track_file), "--out", str(out), "--progress", "--config", "ch5"]
+    command += ["--tracks", str(long_file), "--out", str(out), "--progress", "--config", "ch5"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(command, cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
     seen = []
