@@ -101,18 +101,22 @@ def test_a_corrupt_track_file_exits_2_and_writes_nothing(kb_folder, tmp_path, ca
     assert [p.name for p in tmp_path.iterdir()] == ["bad.json"]
 
 
-def test_ctrl_c_stops_and_keeps_nothing(kb_folder, track_file, tmp_path_factory, tmp_path):
-    # the walk eight times over: the interrupt, sent at the first frame's progress line, must
-    # find frames left to solve however fast the machine is
-    doc = json.loads(track_file.read_text())
-    doc["frames"] = doc["frames"] * 8
-    long_file = tmp_path_factory.mktemp("long") / "walk8.json"
-    long_file.write_text(json.dumps(doc))
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT at its default and unblocked, whatever the test process
+    passes on (a shell without job control starts a background command, e.g. ``bash .ci/run &``,
+    with SIGINT ignored, and a child inherits that: the interrupt then never arrives)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def test_ctrl_c_stops_and_keeps_nothing(kb_folder, track_file, tmp_path):
     out = tmp_path / "r.npz"
     command = [sys.executable, "-m", "core", "solve", "video", "--kb", str(kb_folder)]
-    command += ["--tracks", str(long_file), "--out", str(out), "--progress", "--config", "ch5"]
+    command += ["--tracks", str(track_file), "--out", str(out), "--progress", "--config", "ch5"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(command, cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        command, cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint
+    )
     seen = []
     for line in proc.stderr:  # interrupt once the per-frame solve is under way
         seen.append(line)
