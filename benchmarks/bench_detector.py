@@ -34,13 +34,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from core.detect.detector import detect_joints, pixels_from_cells  # noqa: E402
-from core.detect.lsp import LSP_JOINTS, LspSet, pck, read_lsp  # noqa: E402
+from core.detect.lsp import LSP_JOINTS, LSP_SHORT, LspSet, pck, read_lsp  # noqa: E402
 from core.detect.model import SHIPPED, load_model  # noqa: E402
 from core.errors import InputError  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "images2d" / "lsp_subset"
-SHORT = ("r ank", "r kne", "r hip", "l hip", "l kne", "l ank", "r wri", "r elb", "r sho",
-         "l sho", "l elb", "l wri", "neck", "head")  # fmt: skip
 
 
 def _box(joints: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, float]:
@@ -117,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{np.mean(cpu):.2f} s CPU; {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print()
-    print("| PCK@0.2 | " + " | ".join(SHORT) + " | **mean** | mean px error |")
-    print("|---" * (len(SHORT) + 3) + "|")
+    print("| PCK@0.2 | " + " | ".join(LSP_SHORT) + " | **mean** | mean px error |")
+    print("|---" * (len(LSP_SHORT) + 3) + "|")
     for name, predicted in rows.items():
         correct, per_joint = pck(predicted, joints, visible)
         error = np.linalg.norm(predicted - joints, axis=2)[~np.isnan(correct)]

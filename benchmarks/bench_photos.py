@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from core.body.projection import camera_axes  # noqa: E402
 from core.detect.joints import CANONICAL_OF_LSP, detect_canonical  # noqa: E402
-from core.detect.lsp import LSP_JOINTS, PARENTS, pck, read_lsp  # noqa: E402
+from core.detect.lsp import LSP_JOINTS, LSP_SHORT, PARENTS, pck, read_lsp  # noqa: E402
 from core.detect.model import SHIPPED, load_model  # noqa: E402
 from core.errors import InputError  # noqa: E402
 from core.knowledge.knowledge_base import load_knowledge_base  # noqa: E402
@@ -44,8 +44,6 @@ from core.solve.config import load_robust_image_config  # noqa: E402
 from core.solve.redetection import solve_image_redetected  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "images2d" / "lsp_subset"
-SHORT = ("r ank", "r kne", "r hip", "l hip", "l kne", "l ank", "r wri", "r elb", "r sho",
-         "l sho", "l elb", "l wri", "neck", "head")  # fmt: skip
 CELL = 150  # contact sheet cell height, pixels
 
 
@@ -188,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
           f"redetect binary weight {config.redetect_binary_weight}; "
           f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f}")  # fmt: skip
-    print("\n| PCK@0.2 (%) | " + " | ".join(SHORT) + " | **mean** | mean px error |")
-    print("|---" * (len(SHORT) + 3) + "|")
+    print("\n| PCK@0.2 (%) | " + " | ".join(LSP_SHORT) + " | **mean** | mean px error |")
+    print("|---" * (len(LSP_SHORT) + 3) + "|")
     summary = {}
     for name, predicted in rows.items():
         correct, per_joint = pck(np.stack(predicted), joints, visible)

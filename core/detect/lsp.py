@@ -30,6 +30,9 @@ LSP_JOINTS = (
     "head_top",
 )
 """The 14 LSP joints in the dataset's order."""
+LSP_SHORT = ("r ank", "r kne", "r hip", "l hip", "l kne", "l ank", "r wri", "r elb", "r sho",
+             "l sho", "l elb", "l wri", "neck", "head")  # fmt: skip
+"""Short column names of the LSP joints, in ``LSP_JOINTS`` order (benchmark tables)."""
 
 FLIP = np.array([5, 4, 3, 2, 1, 0, 11, 10, 9, 8, 7, 6, 12, 13])
 """Joint ``FLIP[j]`` of a mirrored image is joint ``j`` of the original (left <-> right)."""

@@ -21,6 +21,23 @@ MODELS = ("orthographic", "weak_perspective", "perspective")
 FILL = 0.7  # share of the image the clip's extent fills when the scale is fitted
 
 
+def camera_depths(
+    points: np.ndarray, distance: float, azimuth_deg: float, elevation_deg: float, what: str
+) -> np.ndarray:
+    """Depths (...,) metres of points (..., 3) along the view of a camera ``distance`` metres
+    from the origin. InputError for a non-positive distance, or for a point within 5 % of
+    ``distance`` of the camera plane or behind it (``what`` names it in the message)."""
+    if not (np.isfinite(distance) and distance > 0):
+        raise InputError(f"expected a positive camera distance (metres), got {distance}")
+    depth = distance + points @ view_direction(azimuth_deg, elevation_deg)
+    if np.any(depth <= 0.05 * distance):
+        raise InputError(
+            f"expected the figure in front of the camera, got {what} {depth.min():.3f} m "
+            f"with the camera {distance} m away"
+        )
+    return depth
+
+
 def project_pose(
     positions: np.ndarray,
     azimuth_deg: float,
@@ -77,14 +94,7 @@ def project_perspective(
     ``centre``. InputError for a point within 5 % of ``distance`` of the camera plane or behind.
     """
     p = np.asarray(positions, dtype=np.float64)
-    if not (np.isfinite(distance) and distance > 0):
-        raise InputError(f"expected a positive camera distance (metres), got {distance}")
-    depth = distance + p @ view_direction(azimuth_deg, elevation_deg)
-    if np.any(depth <= 0.05 * distance):
-        raise InputError(
-            f"expected the figure in front of the camera, got a joint at depth {depth.min():.3f} m "
-            f"with the camera {distance} m away"
-        )
+    depth = camera_depths(p, distance, azimuth_deg, elevation_deg, "a joint at depth")
     right_up = p @ camera_axes(azimuth_deg, elevation_deg).T * (focal_px / depth)[..., None]
     c = np.asarray(centre, dtype=np.float64)
     return np.stack([c[0] + right_up[..., 0], c[1] - right_up[..., 1]], axis=-1)
@@ -272,14 +282,7 @@ def _weak_perspective_scale(
     Weak perspective: every joint of a frame takes the scale ``f / depth`` of the root, with
     ``f = scale * distance`` so the mean root depth has exactly ``scale``.
     """
-    if not (np.isfinite(distance) and distance > 0):
-        raise InputError(f"expected a positive camera distance (metres), got {distance}")
-    depth = distance + root @ view_direction(azimuth_deg, elevation_deg)
-    if np.any(depth <= 0.05 * distance):
-        raise InputError(
-            f"expected the figure in front of the camera, got root depth {depth.min():.3f} m "
-            f"with the camera {distance} m away"
-        )
+    depth = camera_depths(root, distance, azimuth_deg, elevation_deg, "root depth")
     return scale * distance / depth
 
 
