@@ -33,7 +33,6 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -60,19 +59,7 @@ MISTRACK = 0.05  # of the body height
 def reference_tracks(path: Path, start: int, frames: int) -> Tracks:
     """The detector's F14 tracks (an imported track file) of frames [start, start + frames)."""
     tracks = read_tracks(path)
-    stop = min(start + frames, tracks.n_frames)
-    return replace(
-        tracks,
-        points=tracks.points[start:stop],
-        weights=None if tracks.weights is None else tracks.weights[start:stop],
-    )
-
-
-def subset(tracks: Tracks, names) -> Tracks:
-    """The tracks of the joints ``names`` only."""
-    idx = [tracks.joint_names.index(n) for n in names]
-    w = None if tracks.weights is None else tracks.weights[:, idx]
-    return replace(tracks, points=tracks.points[:, idx], joint_names=tuple(names), weights=w)
+    return tracks.between(start, min(start + frames, tracks.n_frames))
 
 
 def extract_frames(video: Path, start: int, frames: int, folder: Path) -> Path:
@@ -98,7 +85,7 @@ def prior_tracks(first: Path, reference: Tracks, kb, config) -> Tracks:
     from core.tracking.frames import read_frames
     from core.tracking.tracker import track_frames
 
-    f5 = subset(reference, F5)
+    f5 = reference.select(F5)
     result = track_frames(read_frames(first), f5.points[0], F5, kb, config)
     return result.tracks(F5, reference.fps, reference.image_size)
 
@@ -117,7 +104,7 @@ def blender_tracks(first: Path, reference: Tracks) -> Tracks:
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     pose_from_video.register()
     clip = load_movie_clip(SimpleNamespace(first_frame=first, fps=reference.fps))
-    bridge.add_joint_tracks(clip, F5, 0, subset(reference, F5).points[0])
+    bridge.add_joint_tracks(clip, F5, 0, reference.select(F5).points[0])
     bpy.context.scene.frame_set(1)
     bpy.ops.pose_from_video.track(backwards=False)
     return bridge.tracks_from_clip(clip, F5, fps=reference.fps)
@@ -134,7 +121,7 @@ def row(name: str, tracks: Tracks, reference: Tracks, kb, config) -> dict:
     tracked = [n in tracks.joint_names for n in names]
     out = {"row": name, "tracked": list(tracks.joint_names), "solve_s": round(seconds, 1)}
     if name.split()[0] in ("prior", "blender"):
-        ref = subset(reference, tracks.joint_names).points
+        ref = reference.select(tracks.joint_names).points
         miss = mistracking(tracks.points, ref)
         out["mistracking_pct"] = dict(
             zip(tracks.joint_names, np.round(100 * miss, 1).tolist(), strict=True)
@@ -211,7 +198,7 @@ def main(argv=None) -> int:
 
     if "detector" in args.rows:
         add("detector F14", reference)
-        add("detector F5", subset(reference, F5))
+        add("detector F5", reference.select(F5))
     if {"prior", "blender"} & set(args.rows):
         with tempfile.TemporaryDirectory(prefix="pfv_real_") as tmp:
             first = extract_frames(args.video, args.start, reference.n_frames, Path(tmp))

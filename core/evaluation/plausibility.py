@@ -48,7 +48,11 @@ def heading_deg(positions: np.ndarray, joint_names) -> np.ndarray:
 
 def heading_steps_deg(positions: np.ndarray, joint_names) -> np.ndarray:
     """(F - 1,) the absolute heading change between consecutive frames, degrees in [0, 180]."""
-    step = np.diff(heading_deg(positions, joint_names))
+    return _steps(heading_deg(positions, joint_names))
+
+
+def _steps(heading: np.ndarray) -> np.ndarray:
+    step = np.diff(heading)
     return np.abs((step + 180.0) % 360.0 - 180.0)
 
 
@@ -132,7 +136,8 @@ def _unwrapped(deg: np.ndarray) -> np.ndarray:
 def summary(result) -> dict:
     """The motion-only figures of a ``SolveResult`` (no reference), rounded for a report."""
     names = result.joint_names
-    steps = heading_steps_deg(result.positions, names)
+    heading = heading_deg(result.positions, names)
+    steps = _steps(heading)
     tilt = trunk_tilt_deg(result.positions, names)
     spread = bone_length_spread(result.positions, result.parents)
     return {
@@ -141,9 +146,7 @@ def summary(result) -> dict:
         "heading_step_max_deg": round(float(steps.max()), 1),
         "heading_step_p95_deg": round(float(np.percentile(steps, 95)), 1),
         "heading_steps_over_15deg": int((steps > 15.0).sum()),
-        "heading_range_deg": round(
-            float(np.ptp(_unwrapped(heading_deg(result.positions, names)))), 1
-        ),
+        "heading_range_deg": round(float(np.ptp(_unwrapped(heading))), 1),
         "trunk_tilt_median_deg": round(float(np.median(tilt)), 1),
         "trunk_tilt_max_deg": round(float(tilt.max()), 1),
         "jitter_mm": round(jitter_mm(result.positions), 2),
