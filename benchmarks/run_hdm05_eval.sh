@@ -7,6 +7,7 @@
 #     nohup bash benchmarks/run_hdm05_eval.sh take > out/hdm/take.log 2>&1 &
 #     nohup bash benchmarks/run_hdm05_eval.sh hdmonly > out/hdm/hdmonly.log 2>&1 &
 #     then: bash benchmarks/run_hdm05_eval.sh actor_el0 & bash benchmarks/run_hdm05_eval.sh take_el0
+#     after a change of the pfv preset: bash benchmarks/run_hdm05_eval.sh kb actor_pfv take_pfv hdmonly_pfv
 #
 # Test takes: actor bd, the first take (001) of each of the 11 classes. Two databases, both of
 # everything human in shared/data (the quadruped is skipped by the loader), F5 on the default
@@ -77,6 +78,17 @@ variant() { # variant VARIANT: noise 0 on 3 views for pfv then ch5, then noise 2
 }
 stage_actor() { variant actor_out; }
 stage_take() { variant take_out; }
+# pfv alone, after a change of the pfv preset (ch5 does not change with it): into out/hdm/pfv/.
+pfv_again() {
+    local var=$1
+    OUT=out/hdm/pfv
+    mkdir -p "$OUT"
+    evaluate "$var" pfv 0 az0:180:90,el40
+    evaluate "$var" pfv 2 az90,el40
+    OUT=out/hdm
+}
+stage_actor_pfv() { pfv_again actor_out; }
+stage_take_pfv() { pfv_again take_out; }
 # Run after the above, when time was left: noise 0 at elevation 0 (azimuth 0, 90, 180).
 el0() {
     local cfg
@@ -96,12 +108,14 @@ stage_hdmonly() {
             2> out/kb_hdm_only_take_out.err
     fi
     local cfg
-    for cfg in pfv ch5; do
+    for cfg in ${HDMONLY_CONFIGS:-pfv ch5}; do
         step "hdmonly_take_out_${cfg}_n0" $PY -m core evaluate video \
             --kb out/kb_hdm_only_take_out --clips "${CLIPS[@]}" --views az0:180:90,el40 \
             --config "$cfg" --noise 0 --json "$OUT/hdmonly_take_out_${cfg}_n0.json" --progress
     done
 }
+
+stage_hdmonly_pfv() { mkdir -p out/hdm/pfv && OUT=out/hdm/pfv HDMONLY_CONFIGS=pfv stage_hdmonly; }
 
 stages=("$@")
 [[ ${#stages[@]} -eq 0 ]] && stages=(kb actor take)
