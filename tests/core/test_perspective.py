@@ -42,8 +42,26 @@ def test_a_walk_towards_the_camera_is_not_biased(solver_kb, held_out):
     assert e_persp < 1.15 * e_ortho  # measured 3.34 vs 3.32 cm
     el = float(np.median(persp.camera[:, 1]))
     solved = (persp.root_trajectory - persp.root_trajectory[0]) @ view_direction(0.0, el)
-    # measured -1.10 m against the true -1.45 m: short by a quarter (the default focal length,
-    # 1.2 x the width instead of the true 0.86 x, gives -1.59); VIDEO_RESULTS.md, "Perspective"
-    assert solved[-1] == pytest.approx(true_depth[-1], rel=0.3)
+    # measured -1.26 m against the true -1.45 m: 13 % short (24 % while the scale was smoothed
+    # by a Gaussian held at the ends, which pulled both ends of the ramp inwards);
+    # VIDEO_RESULTS.md, "Perspective"
+    assert solved[-1] == pytest.approx(true_depth[-1], rel=0.2)
     rms = float(np.sqrt(np.mean((solved - true_depth) ** 2)))
-    assert rms < 0.25  # metres; measured 0.18
+    assert rms < 0.16  # metres; measured 0.11 (0.18 with the Gaussian)
+
+
+def test_trend_smooth_keeps_a_ramp_to_its_ends_and_smooths_noise():
+    from scipy.ndimage import gaussian_filter1d
+
+    from core.solve.root_path import trend_smooth
+
+    t = np.arange(84.0)
+    ramp = 6.2 - 3.2 * t / 83  # metres: a walk from 6.2 m to 3.0 m
+    np.testing.assert_allclose(trend_smooth(ramp, 6.0), ramp, atol=1e-9)
+    held = gaussian_filter1d(ramp, 6.0, mode="nearest")  # the old smoothing: both ends pulled in
+    assert held[0] - held[-1] < 0.95 * (ramp[0] - ramp[-1])
+    noisy = ramp + np.random.default_rng(0).normal(0.0, 0.05, ramp.shape)
+    assert np.abs(trend_smooth(noisy, 6.0) - ramp).max() < 0.5 * np.abs(noisy - ramp).max()
+    two = np.column_stack([ramp, -ramp])  # (M, D) smooths each column alike
+    np.testing.assert_allclose(trend_smooth(two, 6.0), two, atol=1e-9)
+    np.testing.assert_array_equal(trend_smooth(ramp[:2], 6.0), ramp[:2])  # too short: unchanged
