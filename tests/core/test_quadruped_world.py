@@ -54,8 +54,8 @@ def _moving_solve(kb, walk, azimuth, elevation):
 
 @pytest.mark.parametrize(
     ("azimuth", "towards"),
-    # Measured: truth -2.245 m (towards) / +2.245 m (away) along the view, the solve -2.193 /
-    # +2.224 (root trajectory errors 11.8 / 20.5 cm).
+    # Measured: truth -2.245 m (towards) / +2.245 m (away) along the view, the solve -2.323 /
+    # +2.309 (root trajectory errors 12.2 / 20.5 cm).
     [(95.0, True), (275.0, False)],
 )
 def test_the_depth_follows_a_dog_walking_towards_or_away_from_the_camera(
@@ -79,7 +79,7 @@ def test_a_dog_walking_across_the_image_has_its_lateral_path_and_paws_on_the_gro
     true_x = root[-1, 0] - root[0, 0]
     solved_x = motion.root_trajectory[-1, 0] - motion.root_trajectory[0, 0]
     assert true_x > 2.0  # the walk crosses 2.5 m of the image from left to right
-    assert abs(solved_x - true_x) < 0.05 * true_x, (solved_x, true_x)  # 2.483 against 2.477 m
+    assert abs(solved_x - true_x) < 0.05 * true_x, (solved_x, true_x)  # 2.470 against 2.477 m
     across = (motion.root_trajectory - root) @ axes.T
     assert np.abs(across - across.mean(axis=0)).max() < 0.06  # metres, in the image plane
     # depth from scale is the noisy part: -0.89 m along the view against -0.36 (20.9 cm mean)
