@@ -28,11 +28,12 @@ _FEATURE_RADIUS_M = 0.12  # keypoints this close to a confirmed joint join its d
 @dataclass(frozen=True)
 class Candidate:
     """A pixel (x right, y down) where a detector puts the joint, its appearance score in
-    (0, 1] and the detector's name."""
+    (0, 1], the detector's name and, for a region, its pixels (m, 2) x, y (which blob it is)."""
 
     position: np.ndarray
     appearance: float
     source: str
+    pixels: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -190,7 +191,8 @@ class JointDictionary:
             score = self.colour_score(r.colour) * np.exp(-0.5 * (size / _AREA_SIGMA) ** 2)
             if score > 1e-3:
                 source = "colour_mser" if r.colour_mser else "mser"
-                out.append(Candidate(r.centroid + scale * self.offset_m, float(score), source))
+                position = r.centroid + scale * self.offset_m
+                out.append(Candidate(position, float(score), source, r.pixels))
         return out
 
     def add_features(self, images: FrameImages, point: np.ndarray, scale: float, extractor):
