@@ -10,18 +10,24 @@ Per frame t and tracked joint j:
 2. low-level candidates (``detectors``): MSER and colour-MSER regions that look like the joint's
    dictionary of features, SIFT/ORB matches against that dictionary, and the optical flow of the
    joint's previous pixel;
-3. the Bayes decision (eq. 5.1/5.2) picks the candidate with the largest decision value times
-   its appearance score, among those within ``gate_sigma`` of the prior; none there: the joint
-   is LOST on this frame (NaN; the prior mean is kept for display only);
+3. the Bayes decision (eq. 5.1/5.2) scores each candidate within ``gate_sigma`` of the prior:
+   its decision value times its appearance; the joints take their best candidates with no two
+   on one image blob (``assignment``: the best-scoring joint first, a later one its best
+   candidate on a blob still free); none left: the joint is LOST on this frame (NaN; the prior
+   mean is kept for display only);
 4. the chosen pixel and the prior mean are blended 0.6 / 0.4 (eq. 5.3); the confidence
    (appearance times the prior's density relative to its peak) becomes the point's weight in
-   the solve; a confident point adds its features to the dictionary;
+   the solve; a confident point adds its features to the dictionary, and a confident region
+   moves the joint's offset from the region's centroid a step (``offset_rate``) towards the
+   blended point (the offset changes as a foot rolls or a hand turns);
 5. the frame's points go back to the online retrieval (lost joints at their prior mean, for the
    retrieval only) for the next frame's prior.
 
 A lost joint is searched again every frame in a window around its projected prior and picked up
-when a region or keypoint match there agrees with the prior and looks like the joint
-(``reacquire`` appearance; flow cannot re-acquire, it has no previous pixel).
+when a region or keypoint match there agrees with the prior, looks like the joint (``reacquire``
+appearance), is on a blob no other joint holds, and is confirmed by a second sighting: the best
+candidate of the frame before, moved on with the prior, lies on it, or a region and a keypoint
+vote of this frame agree on it (flow cannot re-acquire, it has no previous pixel).
 """
 
 from collections.abc import Callable, Iterable
@@ -34,6 +40,7 @@ from ..formats.tracks import Tracks
 from ..knowledge.knowledge_base import KnowledgeBase
 from ..solve.config import SolverConfig
 from ..solve.online import OnlineNeighbours
+from .assignment import assign, same_blob
 from .detectors import Candidate, FrameImages, JointDictionary, KeypointExtractor, flow, regions
 from .prior import SEED_BLEND, blend, joint_gaussians, log_bayes_decision, mahalanobis_sq
 
@@ -65,6 +72,11 @@ class TrackerConfig:
     flow_score : appearance of an optical-flow candidate with a perfect forward-backward check
         (times its colour match).
     descriptors : "sift" or "orb".
+    blob_radius : two point candidates (flow, keypoint votes) nearer than this are one blob,
+        which only one joint may take (``assignment``).
+    agree : a lost joint is picked up by a candidate that a second sighting within this
+        distance confirms (the last frame's best moved with the prior, or another detector).
+    offset_rate : step of a joint's region-to-joint offset towards a confident blended point.
     """
 
     blend: tuple[float, float] = SEED_BLEND
@@ -78,6 +90,9 @@ class TrackerConfig:
     learn: float = 0.5
     flow_score: float = 0.5
     descriptors: str = "sift"
+    blob_radius: float = 0.04
+    agree: float = 0.05
+    offset_rate: float = 0.2
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,6 +193,9 @@ class _Tracker:
         self.confidence = [np.ones(n)]
         self.prior = [np.full((n, 2), np.nan)]
         self.source = [np.array(["start"] * n, dtype=object)]
+        # per lost joint, its best unconfirmed candidate of the last frame (re-acquisition)
+        self.pending: list[np.ndarray | None] = [None] * n
+        self.last_mean = np.array(start)
 
     def step(self, images: FrameImages) -> None:
         cfg = self.config
@@ -187,7 +205,7 @@ class _Tracker:
         last = self.points[-1]
         flowed, fb = flow(self.previous, images, last)
         n = len(self.names)
-        picks = []
+        scored = []
         for j in range(n):
             lost = not np.all(np.isfinite(last[j]))
             cands = self._candidates(j, images, mean[j], cov[j], scale)
@@ -195,10 +213,12 @@ class _Tracker:
                 colour = self.dictionaries[j].colour_score(images.colour_at(flowed[j]))
                 score = cfg.flow_score * colour * np.exp(-0.5 * (fb[j] / 1.0) ** 2)
                 cands.append(Candidate(flowed[j], float(score), "flow"))
-            picks.append(
-                _decide(cands, mean[j], cov[j], cfg, cfg.reacquire if lost else cfg.accept)
-            )
-        _exclusive(picks, 0.04 * scale)
+            least = cfg.reacquire if lost else cfg.accept
+            scored.append(_scored(cands, mean[j], cov[j], cfg, least))
+            if lost:
+                scored[j] = self._agreeing(j, scored[j], mean[j], scale)
+        self.last_mean = mean
+        picks = _assign_jointly(scored, cfg.blob_radius * scale)
         # the current frame's camera: the prior moved by the detections' common shift (the
         # root's image position), before the blend
         prior = mean + _common_shift(picks, mean)
@@ -212,7 +232,7 @@ class _Tracker:
             conf[j] = cand.appearance * np.exp(-0.5 * d2 / cfg.gate_sigma**2)
             source[j] = cand.source
             if conf[j] >= cfg.learn and cand.source in ("mser", "colour_mser"):
-                self._learn(j, images, cand.position, scale)
+                self._learn(j, images, cand.position, points[j], scale)
         # the retrieval reads the detections themselves (blending them with its own prior
         # would feed the prior back into itself); lost joints at the prior
         detected = np.array([prior[j] if p is None else p[0].position for j, p in enumerate(picks)])
@@ -222,6 +242,24 @@ class _Tracker:
         self.prior.append(prior)
         self.source.append(source)
         self.previous = images
+
+    def _agreeing(self, j, scored, mean, scale):
+        """A lost joint's acceptable candidates that a second sighting confirms: the best
+        candidate of the previous frame, moved on with the prior, lies on it, or a region and
+        a keypoint vote of this frame agree on it. The unconfirmed best is kept for the next
+        frame's check."""
+        ok, d2, score, floor = scored
+        radius = self.config.agree * scale
+        before = self.pending[j]
+        self.pending[j] = ok[int(np.argmax(score))].position if ok else None
+        moved = None if before is None else before + (mean - self.last_mean[j])
+        keep = [
+            i
+            for i, c in enumerate(ok)
+            if (moved is not None and np.linalg.norm(c.position - moved) < radius)
+            or any(_two_cues(c, o, radius) for o in ok)
+        ]
+        return [ok[i] for i in keep], d2[keep], score[keep], floor
 
     def _candidates(self, j, images, mean, cov, scale) -> list[Candidate]:
         cfg = self.config
@@ -237,10 +275,16 @@ class _Tracker:
             cands.append(match)
         return cands
 
-    def _learn(self, j, images, point, scale) -> None:
-        # keypoints only: the part's colour and size stay the first frame's (a colour read at
-        # the joint itself can be the sleeve's)
-        self.dictionaries[j].add_features(images, point, scale, self.extractor)
+    def _learn(self, j, images, found, point, scale) -> None:
+        """A confident region pick at ``found`` (blended to ``point``): its keypoints join the
+        dictionary and the region-to-joint offset steps towards the blended point. The part's
+        colour and size stay the first frame's (a colour read at the joint can be the sleeve's).
+        """
+        d = self.dictionaries[j]
+        d.add_features(images, found, scale, self.extractor)
+        centroid = found - scale * d.offset_m
+        a = self.config.offset_rate
+        d.offset_m = (1 - a) * d.offset_m + a * (point - centroid) / scale
 
     def result(self) -> TrackResult:
         return TrackResult(
@@ -251,17 +295,20 @@ class _Tracker:
         )
 
 
-def _exclusive(picks: list, radius: float) -> None:
-    """Two joints cannot sit on one image blob (the seed's "double counting"): of picks closer
-    than ``radius`` pixels, the one with the lower decision value is dropped (lost), in place."""
-    order = sorted((i for i, p in enumerate(picks) if p is not None), key=lambda i: -picks[i][2])
-    kept: list[int] = []
-    for i in order:
-        x = picks[i][0].position
-        if any(np.linalg.norm(x - picks[k][0].position) < radius for k in kept):
-            picks[i] = None
-        else:
-            kept.append(i)
+def _assign_jointly(scored: list, radius: float) -> list:
+    """Per joint (candidate, squared Mahalanobis distance, score) or None: ``assignment.assign``
+    over every joint's acceptable candidates."""
+    chosen = assign([ok for ok, *_ in scored], [s for _, _, s, _ in scored], radius)
+    return [
+        None if i is None else (ok[i], float(d2[i]), float(s[i]))
+        for (ok, d2, s, _), i in zip(scored, chosen, strict=True)
+    ]
+
+
+def _two_cues(a: Candidate, b: Candidate, radius: float) -> bool:
+    """A region and a keypoint vote (different detectors) on one blob."""
+    regions_ = ("mser", "colour_mser")
+    return (a.source in regions_) != (b.source in regions_) and same_blob(a, b, radius)
 
 
 def _common_shift(picks, mean: np.ndarray) -> np.ndarray:
@@ -271,19 +318,20 @@ def _common_shift(picks, mean: np.ndarray) -> np.ndarray:
     return np.median(d, axis=0) if len(d) >= 2 else np.zeros(2)
 
 
-def _decide(cands: list[Candidate], mean, cov, config: TrackerConfig, least: float):
-    """The candidate with the largest log Bayes decision (eq. 5.1) plus log appearance among
-    those inside the gate and scoring at least ``least``; with its squared Mahalanobis distance
-    and that score. None when no candidate is acceptable."""
+def _scored(cands: list[Candidate], mean, cov, config: TrackerConfig, least: float):
+    """The acceptable candidates of one joint (inside the gate, scoring at least ``least``)
+    with their squared Mahalanobis distances (m,) and scores (m,): the log Bayes decision
+    (eq. 5.1) plus the log appearance, less the decision's peak (at the prior mean) so that
+    the scores of joints with wider and narrower priors compare; and the floor, the score of
+    the least acceptable candidate (on the gate's edge, of appearance ``least``)."""
+    peak = float(log_bayes_decision(mean, mean, cov)[0])
+    floor = -0.5 * config.gate_sigma**2 + float(np.log(least))
     ok = [c for c in cands if c.appearance >= least]
     if not ok:
-        return None
+        return [], np.zeros(0), np.zeros(0), floor
     x = np.array([c.position for c in ok])
     d2 = mahalanobis_sq(x, mean, cov)
     inside = d2 <= config.gate_sigma**2
-    if not inside.any():
-        return None
-    score = log_bayes_decision(x, mean, cov) + np.log([c.appearance for c in ok])
-    score[~inside] = -np.inf
-    best = int(np.argmax(score))
-    return ok[best], float(d2[best]), float(score[best])
+    score = log_bayes_decision(x, mean, cov) - peak + np.log([c.appearance for c in ok])
+    keep = np.flatnonzero(inside)
+    return [ok[i] for i in keep], d2[keep], score[keep], floor
