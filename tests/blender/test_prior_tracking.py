@@ -66,8 +66,9 @@ def test_realistic_render_has_no_markers_and_a_perspective_truth(video):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-17: the ankle is lost at the crossing and picked up again within "
-    "4 frames of the legs parting, but 25 px (11 % of body height) off: the wrong blob",
+    reason="measured 2026-12-17 (blob-exclusive, confirmed re-acquisition): the ankle is lost "
+    "at the crossing and picked up on the frame the legs part, but 27 px (12 % of body height) "
+    "off: its prior is itself 25-33 px off from 8 frames before the crossing (the loop)",
 )
 def test_a_lost_ankle_is_reacquired_after_the_legs_uncross(video, tracked):
     """Side view: the far ankle is hidden when the legs cross; the tracker reports it lost (NaN,
