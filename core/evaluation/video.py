@@ -280,6 +280,7 @@ def evaluate_video(
                 result = solve_motion(kb, tracks, config, neighbours=neighbours)
                 row = _video_row(clip, truth, heading, tracks, result)
                 row.update(_baseline_scores(kb, neighbours, truth))
+                row.update(_knn_baseline_scores(kb, tracks, config, truth))
                 row["fps"] = clip.n_frames / (t_retrieval + result.seconds["total"])
                 rows.append(row)
                 if progress:
@@ -352,6 +353,26 @@ def _baseline_scores(kb: KnowledgeBase, neighbours, truth: np.ndarray) -> dict:
     }
 
 
+KNN_BASELINE_K = 256
+"""Poses in the kNN baseline: the issue's naive baseline, the mean of the 256 nearest."""
+
+
+def _knn_baseline_scores(kb: KnowledgeBase, tracks: Tracks, config, truth: np.ndarray) -> dict:
+    """The naive baseline that no part of the solve shapes: per frame the unweighted mean of
+    the ``KNN_BASELINE_K`` knowledge-base rows nearest to the frame's 2D features (plain kNN:
+    no OLNG, no motion window), scored like the solve against the truth (n_frames, 19, 3)."""
+    from dataclasses import replace
+
+    from ..solve.neighbours import neighbour_mean, retrieve
+
+    plain = replace(config, k=KNN_BASELINE_K, k_hat=KNN_BASELINE_K, use_olng=False, motion_window=0)
+    nb = retrieve(kb, tracks, plain)
+    ok = np.asarray(nb.valid, dtype=bool)
+    mean = neighbour_mean(kb, nb.poses[ok], nb.cameras[ok])
+    err = 100.0 * np.linalg.norm(mean - truth[ok], axis=-1).mean()
+    return {"knn_baseline_error_cm": float(err), "knn_baseline_k": int(nb.poses.shape[1])}
+
+
 def _video_summary(rows: list[dict], noises) -> dict:
     """Per noise level, the mean error of the solve and of the naive baseline (the mean of the
     K neighbours) over all rows and per motion label, and the mean speed."""
@@ -359,7 +380,11 @@ def _video_summary(rows: list[dict], noises) -> dict:
     for noise in noises:
         sel = [r for r in rows if r["noise_px"] == noise]
         level: dict = {}
-        for key, name in (("error_cm", ""), ("baseline_error_cm", "baseline_")):
+        for key, name in (
+            ("error_cm", ""),
+            ("baseline_error_cm", "baseline_"),
+            ("knn_baseline_error_cm", "knn_baseline_"),
+        ):
             by_label: dict = {}
             for r in sel:
                 by_label.setdefault(r["label"] or r["clip"], []).append(r[key])

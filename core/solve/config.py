@@ -70,6 +70,13 @@ class SolverConfig:
     # person does not turn by tens of degrees between two frames, though the five F5 points of
     # a figure turned by 30 degrees project much alike. None: no gate (the seed).
     heading_gate_deg: float | None = None
+    # Motion windows (core/knowledge/motion_window.py): the kNN rows reranked by how their clip
+    # moves over frames -motion_window ... +motion_window (every motion_step) against the
+    # tracks; 0: off (the seed). With the OLNG the best motion_pool rows go on to it, without it
+    # the best k_hat are kept, weighted by their motion distance.
+    motion_window: int = 0
+    motion_step: int = 5
+    motion_pool: int = 1024
     # Frames retrieved and kept at a time (core/solve/windows.py): memory is bounded by this, not
     # by the clip's length (about 0.2 MiB per frame of it at k = 4096); the result is the same.
     stream_frames: int = 256
@@ -124,6 +131,9 @@ VIDEO_SOLVER_SCHEMA = Table(
         "kernel_neighbours": _KERNEL,
         "tilt_gate_deg": number(1e-3, 360.0, "degrees"),
         "heading_gate_deg": number(1e-3, 360.0, "degrees"),
+        "motion_window": integer(0, 300),
+        "motion_step": integer(1, 300),
+        "motion_pool": _KEPT,
         "stream_frames": integer(1, 1_000_000),
     },
     required=("weights",),

@@ -19,6 +19,7 @@ from ..body import quaternion as quat
 from ..errors import InputError
 from ..formats.tracks import Tracks
 from ..knowledge.knowledge_base import KnowledgeBase
+from ..knowledge.motion_window import motion_rerank, motion_weights
 from ..knowledge.retrieval import Neighbours, Retriever, cached_retriever, query_tracks
 from ..knowledge.selection import select_neighbours
 from ..parallel import usable_cores
@@ -230,10 +231,9 @@ def retrieve(
         *(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Neighbours))
     )
     kh = min(config.k_hat, k)
+    nb = motion_reranked(kb, tracks, config, nb, k)
     if not config.use_olng:
-        return WeightedNeighbours(
-            nb.poses[:, :kh], nb.cameras[:, :kh], np.ones((len(nb), kh)), nb.valid
-        )
+        return unweighted_neighbours(nb, kh, config)
     sel = select_neighbours(
         kb,
         nb,
@@ -243,6 +243,37 @@ def retrieve(
         progress=None if progress is None else (lambda f: progress(0.5 + 0.5 * f)),
     )
     return WeightedNeighbours(sel.poses, sel.cameras, sel.weights**config.weight_power, sel.valid)
+
+
+def motion_reranked(
+    kb: KnowledgeBase, tracks: Tracks, config: SolverConfig, nb: Neighbours, k: int, start: int = 0
+) -> Neighbours:
+    """``nb`` (frames ``start`` ... of ``tracks``, K = k rows) reranked by the motion window
+    (``knowledge.motion_window``) when ``config.motion_window`` > 0, else ``nb`` itself: the
+    best k_hat rows without the OLNG, the best ``motion_pool`` for it."""
+    if config.motion_window <= 0:
+        return nb
+    keep = min(config.k_hat if not config.use_olng else max(config.motion_pool, config.k_hat), k)
+    return motion_rerank(
+        kb,
+        tracks.image_up(),
+        tracks.joint_names,
+        nb,
+        keep,
+        config.motion_window,
+        config.motion_step,
+        start=start,
+    )
+
+
+def unweighted_neighbours(nb: Neighbours, kh: int, config: SolverConfig) -> WeightedNeighbours:
+    """The first ``kh`` rows of a kNN (or motion-reranked) answer as the solve's neighbours:
+    weights 1, or the motion weights (``motion_window.motion_weights``) after a rerank."""
+    if config.motion_window > 0:
+        weights = motion_weights(nb.distances[:, :kh])
+    else:
+        weights = np.ones((len(nb), kh))
+    return WeightedNeighbours(nb.poses[:, :kh], nb.cameras[:, :kh], weights, nb.valid)
 
 
 def checked_neighbours(

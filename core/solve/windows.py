@@ -26,7 +26,13 @@ from ..knowledge.knowledge_base import KnowledgeBase
 from ..knowledge.retrieval import query_tracks
 from ..knowledge.selection import select_windows
 from .config import SolverConfig
-from .neighbours import WeightedNeighbours, check_tracks, retriever_for
+from .neighbours import (
+    WeightedNeighbours,
+    check_tracks,
+    motion_reranked,
+    retriever_for,
+    unweighted_neighbours,
+)
 
 _FIELDS = ("poses", "cameras", "weights", "valid")
 WINDOW_BYTES = 256 << 20
@@ -161,17 +167,12 @@ def retrieve_windows(
     out = WindowedNeighbours(store, m, wf)
 
     def knn(a: int, b: int):
-        return query_tracks(retrievers, points[a:b], tracks.joint_names, k)
+        nb = query_tracks(retrievers, points[a:b], tracks.joint_names, k)
+        return motion_reranked(kb, tracks, config, nb, k, start=a)
 
     if not config.use_olng:
         for a in range(0, m, wf):
-            nb = knn(a, min(a + wf, m))
-            out.put(
-                a,
-                WeightedNeighbours(
-                    nb.poses[:, :kh], nb.cameras[:, :kh], np.ones((len(nb), kh)), nb.valid
-                ),
-            )
+            out.put(a, unweighted_neighbours(knn(a, min(a + wf, m)), kh, config))
             if progress is not None:
                 progress(min(a + wf, m) / m)
         return out

@@ -140,6 +140,8 @@ def test_evaluate_video_rows_and_summary(video_result):
         "baseline_error_cm",
         "baseline_k",
         "baseline_frames",
+        "knn_baseline_error_cm",
+        "knn_baseline_k",
     }
     row = r["rows"][0]
     assert (row["clip"], row["label"], row["n_frames"]) == ("02_01", "walk", 20)
@@ -162,6 +164,8 @@ def test_evaluate_video_rows_and_summary(video_result):
             "by_label_cm",
             "baseline_mean_cm",
             "baseline_by_label_cm",
+            "knn_baseline_mean_cm",
+            "knn_baseline_by_label_cm",
             "baseline_k",
             "fps",
         }
@@ -179,7 +183,7 @@ def test_the_baseline_is_the_mean_of_the_neighbours_the_solve_fitted(tiny_kb, wa
     from core.body.canonical import CANONICAL_JOINTS
     from core.evaluation.synthetic import SyntheticConfig, synthesize_tracks
     from core.evaluation.video import normalised_truth
-    from core.solve.neighbours import retrieve
+    from core.solve.neighbours import neighbour_mean, retrieve
 
     row = evaluate_video(tiny_kb, [walk], parse_views("az30,el15"), CH4)["rows"][0]
     synth = SyntheticConfig(joints=CH4_F5, azimuth_deg=30.0, elevation_deg=15.0, fps=walk.fps)
@@ -203,6 +207,12 @@ def test_the_baseline_is_the_mean_of_the_neighbours_the_solve_fitted(tiny_kb, wa
     assert row["baseline_error_cm"] == pytest.approx(100.0 * np.mean(errs), rel=1e-9)
     # a walk among three locomotion clips: the mean of the neighbours is a few cm off, not tens
     assert 1.0 < row["baseline_error_cm"] < 15.0
+    # the kNN baseline: the mean of the 256 nearest rows (fewer if the base is smaller), plain kNN
+    plain = retrieve(tiny_kb, tracks, replace(CH4, k=256, k_hat=256, use_olng=False))
+    assert row["knn_baseline_k"] == plain.poses.shape[1] == 256
+    knn = neighbour_mean(tiny_kb, plain.poses, plain.cameras)
+    expected = 100.0 * np.linalg.norm(knn - truth, axis=-1).mean()
+    assert row["knn_baseline_error_cm"] == pytest.approx(expected, rel=1e-9)
 
 
 def test_evaluate_video_grid_matches_rows(video_result):
