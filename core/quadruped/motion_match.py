@@ -33,18 +33,13 @@ import numpy as np
 
 from ..body.projection import camera_axes
 from ..errors import InputError
+from ..knowledge.motion_window import normalise_windows, window_offsets
 from .knowledge_base import QuadrupedKB
+
+__all__ = ["motion_rerank", "normalise_windows", "run_starts", "window_offsets"]
 
 MOTION_WINDOW = 20  # w, frames back (30 fps: 0.67 s)
 MOTION_STEP = 5  # s, frames between the window's samples
-
-
-def window_offsets(window: int, step: int) -> np.ndarray:
-    """(J,) the frames back of a window: 0, step, 2 step, ... up to ``window``."""
-    for name, value, low in (("motion window", window, 0), ("motion step", step, 1)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise InputError(f"expected the {name} a whole number >= {low}, got {value!r}")
-    return np.arange(0, int(window) + 1, int(step), dtype=np.int64)
 
 
 def run_starts(valid: np.ndarray) -> np.ndarray:
@@ -53,14 +48,6 @@ def run_starts(valid: np.ndarray) -> np.ndarray:
     t = np.arange(len(valid))
     breaks = np.r_[True, ~valid[:-1] | ~valid[1:]] if len(valid) else np.zeros(0, dtype=bool)
     return np.maximum.accumulate(np.where(breaks, t, 0)) if len(valid) else t
-
-
-def normalise_windows(points: np.ndarray) -> np.ndarray:
-    """Windows of 2D points, (..., J, n, 2), each frame centred on its centroid and the whole
-    window divided by the root-mean-square spread of its first (current) frame."""
-    centred = points - points.mean(axis=-2, keepdims=True)
-    spread = np.sqrt(np.mean(np.sum(centred[..., :1, :, :] ** 2, axis=-1), axis=-1))
-    return centred / np.maximum(spread, 1e-9)[..., None, None]
 
 
 def motion_rerank(
