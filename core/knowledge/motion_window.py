@@ -114,7 +114,7 @@ def motion_rerank(
     first = np.arange(kb.n_poses) - np.asarray(kb.frame_of_pose, dtype=np.int64)
     length = np.array([c["n_frames"] for c in kb.clips], dtype=np.int64)
     last = first + length[np.asarray(kb.clip_of_pose)] - 1
-    axes = camera_axes(kb.cameras[:, 0], kb.cameras[:, 1])  # (C, 2, 3)
+    axes = camera_axes(kb.cameras[:, 0], kb.cameras[:, 1]).astype(np.float32)  # (C, 2, 3)
     marks: dict[str, np.ndarray] = {}
     rows = np.full((f, keep), -1, dtype=np.int64)
     dist = np.full((f, keep), np.inf)
@@ -122,7 +122,7 @@ def motion_rerank(
         name = str(nb.feature_set[i])
         joints = kb.feature_joints[name]
         if name not in marks:  # (N, n, 3) the set's joints of every pose
-            marks[name] = np.asarray(kb.positions[:, kb.joint_indices(joints)], dtype=np.float64)
+            marks[name] = np.asarray(kb.positions[:, kb.joint_indices(joints)], dtype=np.float32)
         t = start + int(i)
         cols = [column[j] for j in joints]
         frames = t + offsets
@@ -131,11 +131,10 @@ def motion_rerank(
         seen[inside] = np.isfinite(pts[frames[inside]][:, cols]).all(axis=(1, 2))
         used = offsets[seen]
         ref = int(np.flatnonzero(used == 0)[0])
-        target = normalise_windows(pts[t + used][:, cols], ref)  # (J, n, 2)
+        target = normalise_windows(pts[t + used][:, cols], ref).astype(np.float32)  # (J, n, 2)
         p, c = nb.poses[i], nb.cameras[i]
         clip_frames = np.clip(p[:, None] + used[None], first[p][:, None], last[p][:, None])
-        proj = np.einsum("pjnx,pdx->pjnd", marks[name][clip_frames], axes[c])
-        d = np.sum((normalise_windows(proj, ref) - target) ** 2, axis=(1, 2, 3))
+        d = _window_distances(marks[name][clip_frames], axes[c], target, ref)
         best = np.argpartition(d, keep - 1)[:keep] if keep < len(d) else np.arange(len(d))
         best = best[np.argsort(d[best], kind="stable")]
         rows[i], dist[i] = nb.rows[i, best], np.sqrt(d[best])
@@ -148,4 +147,27 @@ def motion_rerank(
         distances=dist,
         feature_set=nb.feature_set,
         valid=valid,
+    )
+
+
+def _window_distances(
+    marks: np.ndarray, axes: np.ndarray, target: np.ndarray, ref: int
+) -> np.ndarray:
+    """(P,) squared distances D of P rows' windows to the normalised target window.
+
+    marks : (P, J, n, 3) float32 the rows' clip frames' joints; axes : (P, 2, 3) float32 each
+    row's camera's image axes; target : (J, n, 2) float32 ``normalise_windows`` of the tracks.
+    The projection and ``normalise_windows`` written out per image axis: a batched product of
+    3 x 2 matrices is several times slower in numpy.
+    """
+    x, y, z = marks[..., 0], marks[..., 1], marks[..., 2]
+    parts = []
+    for d in range(2):
+        a = axes[:, d]
+        u = x * a[:, 0, None, None] + y * a[:, 1, None, None] + z * a[:, 2, None, None]
+        parts.append(u - u.mean(axis=-1, keepdims=True))  # (P, J, n) centred per frame
+    spread = np.sqrt(np.mean(parts[0][:, ref] ** 2 + parts[1][:, ref] ** 2, axis=-1))
+    inv = (1.0 / np.maximum(spread, 1e-9))[:, None, None]
+    return sum(
+        np.sum((u * inv - target[None, ..., d]) ** 2, axis=(1, 2)) for d, u in enumerate(parts)
     )
