@@ -42,13 +42,15 @@ def table(folder: Path, variant: str, noise: str) -> list[str]:
     pfv, base = per_class(runs["pfv"], "error_cm"), per_class(runs["pfv"], "baseline_error_cm")
     ch5 = per_class(runs["ch5"], "error_cm") if "ch5" in runs else {}
     ch5_base = per_class(runs["ch5"], "baseline_error_cm") if "ch5" in runs else {}
+    has_knn = "knn_baseline_error_cm" in runs["pfv"]["rows"][0]
+    knn = per_class(runs["pfv"], "knn_baseline_error_cm") if has_knn else {}
     shown = ", ".join(f"{a:g}/{e:g}" for a, e in views)
     lines = [
         f"**{VARIANTS[variant]}, noise {noise} px** (views azimuth/elevation {shown}), cm:",
         "",
-        "| class | pfv | ch5 | baseline (pfv's 256) | baseline (ch5's 256) | pfv / ch5 "
-        "| pfv / baseline |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| class | pfv | ch5 | baseline (pfv's 256) | baseline (ch5's 256) | kNN baseline (256 "
+        "nearest) | pfv / ch5 | pfv / baseline | pfv / kNN baseline |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
 
     def fmt(d, k):
@@ -60,25 +62,37 @@ def table(folder: Path, variant: str, noise: str) -> list[str]:
     for c in pfv:
         lines.append(
             f"| {c} | {fmt(pfv, c)} | {fmt(ch5, c)} | {fmt(base, c)} | {fmt(ch5_base, c)} "
-            f"| {ratio(pfv, ch5, c)} | {ratio(pfv, base, c)} |"
+            f"| {fmt(knn, c)} | {ratio(pfv, ch5, c)} | {ratio(pfv, base, c)} "
+            f"| {ratio(pfv, knn, c)} |"
         )
     mean = {
         name: float(np.mean(list(d.values())))
-        for name, d in (("pfv", pfv), ("ch5", ch5), ("base", base), ("ch5_base", ch5_base))
+        for name, d in (
+            ("pfv", pfv),
+            ("ch5", ch5),
+            ("base", base),
+            ("ch5_base", ch5_base),
+            ("knn", knn),
+        )
         if d
     }
+    nan = float("nan")
     lines.append(
         f"| **mean ({len(pfv)} classes)** | **{mean['pfv']:.2f}** | "
         f"{mean.get('ch5', float('nan')):.2f} | {mean['base']:.2f} | "
-        f"{mean.get('ch5_base', float('nan')):.2f} | "
-        f"{mean['pfv'] / mean.get('ch5', float('nan')):.2f} | {mean['pfv'] / mean['base']:.2f} |"
+        f"{mean.get('ch5_base', nan):.2f} | {mean.get('knn', nan):.2f} | "
+        f"{mean['pfv'] / mean.get('ch5', nan):.2f} | {mean['pfv'] / mean['base']:.2f} | "
+        f"{mean['pfv'] / mean.get('knn', nan):.2f} |"
     )
     n_ch5 = sum(pfv[c] <= 0.8 * ch5[c] for c in pfv if c in ch5)
     n_base = sum(pfv[c] <= 0.8 * base[c] for c in pfv)
+    n_knn = sum(pfv[c] <= 0.8 * knn[c] for c in pfv if c in knn)
     lines += [
         "",
         f"Goals: pfv ≤ 0.8× ch5 on {n_ch5} of {len(pfv)} classes; pfv ≤ 0.8× baseline on "
-        f"{n_base} of {len(pfv)}; mean {mean['pfv']:.2f} cm vs the seed's 3.63 "
+        f"{n_base} of {len(pfv)}"
+        + (f" (≤ 0.8× the kNN baseline on {n_knn})" if knn else "")
+        + f"; mean {mean['pfv']:.2f} cm vs the seed's 3.63 "
         f"({mean['pfv'] / SEED_AVERAGE:.2f}×). fps (mean per view): pfv "
         f"{runs['pfv']['summary'][str(float(noise))]['fps']:.1f}"
         + (
@@ -101,11 +115,14 @@ def wide_table(folder: Path, suffix: str = "n0") -> list[str]:
                 data[(variant, cfg)] = per_class(r, "error_cm")
                 if cfg == "pfv":
                     data[(variant, "base")] = per_class(r, "baseline_error_cm")
-        cols += [(variant, c) for c in ("pfv", "ch5", "base") if (variant, c) in data]
+                    if "knn_baseline_error_cm" in r["rows"][0]:
+                        data[(variant, "knn")] = per_class(r, "knn_baseline_error_cm")
+        cols += [(variant, c) for c in ("pfv", "ch5", "base", "knn") if (variant, c) in data]
     if not cols:
         return []
     short = {"actor_out": "actor out", "take_out": "take out", "hdmonly_take_out": "HDM05 only"}
-    head = " | ".join(f"{short[v]}: {'baseline' if c == 'base' else c}" for v, c in cols)
+    label = {"base": "baseline", "knn": "kNN baseline"}
+    head = " | ".join(f"{short[v]}: {label.get(c, c)}" for v, c in cols)
     lines = [f"| class | {head} |", "|---|" + "---:|" * len(cols)]
     classes = sorted(data[cols[0]])
     for k in classes:
