@@ -1,5 +1,6 @@
 """Tables for the HDM05 section of benchmarks/VIDEO_RESULTS.md (and README's measured figures)
-from the JSON files of benchmarks/run_hdm05_eval.sh.
+from the JSON files of benchmarks/run_hdm05_eval.sh (``<variant>_pfv_single_frame_*.json``, if
+there, are the pfv runs made before its motion windows, with benchmarks/pfv_single_frame.toml).
 
     .venv/bin/python benchmarks/hdm05_tables.py [out/hdm]
 
@@ -108,7 +109,7 @@ def wide_table(folder: Path, suffix: str = "n0") -> list[str]:
     ``suffix`` (``n0``: noise 0 at elevation 40, ``n0_el0``: at elevation 0)."""
     cols, data = [], {}
     for variant in VARIANTS:
-        for cfg in ("pfv", "ch5"):
+        for cfg in ("pfv", "pfv_single_frame", "ch5"):
             p = folder / f"{variant}_{cfg}_{suffix}.json"
             if p.is_file():
                 r = json.loads(p.read_text())
@@ -117,11 +118,12 @@ def wide_table(folder: Path, suffix: str = "n0") -> list[str]:
                     data[(variant, "base")] = per_class(r, "baseline_error_cm")
                     if "knn_baseline_error_cm" in r["rows"][0]:
                         data[(variant, "knn")] = per_class(r, "knn_baseline_error_cm")
-        cols += [(variant, c) for c in ("pfv", "ch5", "base", "knn") if (variant, c) in data]
+        kinds = ("pfv", "pfv_single_frame", "ch5", "base", "knn")
+        cols += [(variant, c) for c in kinds if (variant, c) in data]
     if not cols:
         return []
     short = {"actor_out": "actor out", "take_out": "take out", "hdmonly_take_out": "HDM05 only"}
-    label = {"base": "baseline", "knn": "kNN baseline"}
+    label = {"base": "baseline", "knn": "kNN baseline", "pfv_single_frame": "pfv 1-frame"}
     head = " | ".join(f"{short[v]}: {label.get(c, c)}" for v, c in cols)
     lines = [f"| class | {head} |", "|---|" + "---:|" * len(cols)]
     classes = sorted(data[cols[0]])
