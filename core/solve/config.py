@@ -175,6 +175,17 @@ class ImageConfig:
     alternative_max_nfev: int | None = None  # pose-fit LM evaluations of the offered alternative
     weights: tuple[float, float, float] = (0.8, 1.4, 1.8)  # angles, positions, projection
     joint_dof: dict = field(default_factory=dict)  # joint name -> degrees of freedom
+    # The lift onto the 2D joints after the fit (``lift``): Gauss-Newton steps (0: no lift),
+    # its tolerances, and how many neighbours (those whose projection fits best) are lifted
+    # as well, the cheapest lift kept.
+    lift_iterations: int = 0
+    lift_sigma_2d: float = 0.1
+    lift_sigma_rotation: float = 0.3
+    lift_sigma_length: float = 0.2
+    lift_starts: int = 0
+    lift_start_iterations: int = 8
+    lift_robust: float = float("inf")  # the Cauchy kernel's c (lift.LiftSettings.robust)
+    lift_fallback: float = float("inf")  # keep the fit when the lift misses a joint by more
 
     def joint_weights(self, joint_names) -> np.ndarray:
         """(J,) DoF weights over their mean; ones where the preset gives no DoF."""
@@ -201,6 +212,14 @@ IMAGE_SOLVER_SCHEMA = Table(
         "alternative_max_nfev": _NFEV,
         "weights": Table(keys={k: _WEIGHT for k in _IMAGE_WEIGHTS}, required=_IMAGE_WEIGHTS),
         "joint_dof": Table(values=number(1e-3, 1e3)),
+        "lift_iterations": integer(0, 200),
+        "lift_sigma_2d": number(1e-4, 1e3),
+        "lift_sigma_rotation": number(1e-4, 1e3),
+        "lift_sigma_length": number(1e-4, 1e3),
+        "lift_starts": integer(0, 256),
+        "lift_start_iterations": _NFEV,
+        "lift_robust": number(1e-3, 1e6),
+        "lift_fallback": number(0.0, 1e6),
     },
     required=("weights",),
 )
@@ -265,6 +284,10 @@ class RobustImageConfig:
     redetections: int = 0
     redetect_binary_weight: float = 1.0
     weights: tuple[float, float, float] = (0.55, 0.35, 0.065)  # projection, retrieved, limbs
+    method: str = "sets"  # "sets": ch. 7.4 as above; "limbs": solve.limb_outliers
+    limb_threshold: float = 4.0
+    max_limbs: int = 2
+    limb_sets: tuple[str, ...] = ("upper14", "lower14", "left14", "right14")
 
 
 ROBUST_IMAGE_SOLVER_SCHEMA = Table(
@@ -285,6 +308,10 @@ ROBUST_IMAGE_SOLVER_SCHEMA = Table(
         "outlier_floor": number(1e-9, 1.0),
         "redetections": integer(0, 10),
         "redetect_binary_weight": number(1e-6, 1e3),
+        "method": one_of("sets", "limbs"),
+        "limb_threshold": number(0.0, 1e6),
+        "max_limbs": integer(0, 4),
+        "limb_sets": STRINGS,
         "weights": Table(keys={k: _WEIGHT for k in _ROBUST_WEIGHTS}, required=_ROBUST_WEIGHTS),
     },
     required=("weights", "joint_sets"),
@@ -310,4 +337,6 @@ def load_robust_image_config(name_or_path: str = "image_robust") -> RobustImageC
     )
     w = d.pop("weights")
     d["joint_sets"] = {k: tuple(v) for k, v in d["joint_sets"].items()}
+    if "limb_sets" in d:
+        d["limb_sets"] = tuple(d["limb_sets"])
     return RobustImageConfig(**d, weights=tuple(float(w[k]) for k in _ROBUST_WEIGHTS))

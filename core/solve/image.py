@@ -23,7 +23,7 @@ kept only when clearly better, and offered as the alternative when the two are c
 
 import functools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +39,7 @@ from ..knowledge.features import choose_feature_set, chosen_feature_sets, load_f
 from ..knowledge.knowledge_base import KnowledgeBase
 from .config import ImageConfig, load_image_config
 from .image_camera import ImageCamera, refine_camera, vote_view
+from .lift import Lifted, LiftSettings, lift_pose
 from .local_model import align_hemisphere, fit_local_model
 from .neighbours import aligned_neighbours, heading_quat, retriever_for
 
@@ -328,12 +329,74 @@ def _world(fit: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rot = np.array(fit["rotations"])
     rot[0] = quat.multiply(heading, rot[0])
     pos = quat.rotate(heading[None, :], fit["positions"])
-    unyaw = heading_quat(-np.degrees(quat.yaw_about_z(rot[0])))
-    return rot, pos, quat.rotate(unyaw[None, :], pos)
+    return rot, pos, unturned(rot, pos)
+
+
+def unturned(rotations: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Positions (J, 3) turned about the vertical so that the root's heading (of rotations
+    (J, 4)) is zero: the knowledge base's normalised frame."""
+    unyaw = heading_quat(-np.degrees(quat.yaw_about_z(rotations[0])))
+    return quat.rotate(unyaw[None, :], positions)
+
+
+def lift_fit(
+    kb: KnowledgeBase,
+    reading: dict,
+    rotations: np.ndarray,
+    scale: float,
+    root_px: np.ndarray,
+    config: ImageConfig,
+    target: tuple,
+) -> Lifted:
+    """The fitted pose (rotations (J, 4) in the frame of the camera at azimuth 0) lifted onto
+    the 2D joints, and ``config.lift_starts`` of the reading's nearest neighbours (those whose
+    own projection fits the joints best) lifted too; the cheapest lift (``lift.lift_pose``).
+    target: (n, 2) image (right, up) pixels of every given joint (not only the feature set's:
+    a joint the retrieval left out still places its limb), their (n,) joint indices and (n,)
+    weights (or None)."""
+    settings = LiftSettings(
+        config.lift_sigma_2d,
+        config.lift_sigma_rotation,
+        config.lift_sigma_length,
+        config.lift_iterations,
+        config.lift_robust,
+    )
+    points, fidx, w = target
+    el = reading["camera"].elevation
+    args = (kb.parents, kb.offsets, kb.joint_names)
+    best = lift_pose(*args, rotations, el, scale, root_px, points, fidx, w, settings)
+    if config.lift_starts <= 0:
+        return best
+    kn = slice(0, config.kernel_neighbours)
+    poses, cams = reading["poses"][kn], reading["cams"][kn]
+    nb_rot, nb_pos = aligned_neighbours(kb, poses, cams, 0.0)  # the camera at azimuth 0
+    proj = scale * nb_pos[:, fidx] @ camera_axes(0.0, el).T  # (K, n, 2)
+    shift = points.mean(axis=0) - proj.mean(axis=1)  # (K, 2) each neighbour's root, centred
+    misfit = np.sum((proj + shift[:, None] - points) ** 2, axis=(1, 2))
+    start = replace(settings, iterations=config.lift_start_iterations)
+    for k in np.argsort(misfit)[: config.lift_starts]:
+        lifted = lift_pose(*args, nb_rot[k], el, scale, shift[k], points, fidx, w, start)
+        if lifted.cost < best.cost:
+            best = lifted
+    return best
+
+
+def _lift_target(kb: KnowledgeBase, pts: np.ndarray, names, weights):
+    """Every given joint's pixels (m, 2), joint indices (m,) in skeleton order (the lift
+    does not depend on the order the joints came in) and weights (m,) (None: all 1)."""
+    given = np.isfinite(pts).all(axis=1)
+    idx = np.asarray(kb.joint_indices([n for n, g in zip(names, given, strict=True) if g]))
+    order = np.argsort(idx)
+    w = None if weights is None else np.asarray(weights, dtype=np.float64)[given][order]
+    return pts[given][order], idx[order], w
 
 
 def solve_image(
-    kb: KnowledgeBase, points_up: np.ndarray, joint_names, config: ImageConfig | None = None
+    kb: KnowledgeBase,
+    points_up: np.ndarray,
+    joint_names,
+    config: ImageConfig | None = None,
+    weights: np.ndarray | None = None,
 ) -> ImagePose:
     """3D pose of one image from its 2D joints.
 
@@ -343,6 +406,8 @@ def solve_image(
     points_up : (n_joints, 2) image (right, up) pixels, NaN for joints not given.
     joint_names : n_joints canonical names, the order of ``points_up``.
     config : solver settings; default the ``image`` preset.
+    weights : (n_joints,) >= 0, each joint's weight in the lift (a detector's confidences);
+        default 1.
 
     Returns
     -------
@@ -374,15 +439,32 @@ def solve_image(
         alt_rot, alt_pos, _ = _world(alt)
     cam = best["camera"]
     root_px = best["centroid"] + best["radius"] * cam.offset
+    scale, residual_px = cam.scale * best["radius"], best["residual_px"]
+    if config.lift_iterations > 0:
+        target = _lift_target(kb, pts, best["names"], weights)
+        lifted = lift_fit(kb, best, rot, scale, root_px, config, target)
+        radius = float(np.sqrt(np.mean(np.sum((target[0] - target[0].mean(0)) ** 2, axis=1))))
+        # a lift that still misses a joint by far chased 2D joints no pose explains (a wrong
+        # limb): the fit, which the prior held, is kept
+        if lifted.residual_px.max() <= config.lift_fallback * radius:
+            rot, pos, scale, root_px = (
+                lifted.rotations,
+                lifted.skeleton_positions,  # the knowledge base's skeleton, like the fit
+                lifted.scale,
+                lifted.root_px,
+            )
+            normalised = unturned(rot, pos)
+            proj = scale * pos[target[1]] @ camera_axes(0.0, cam.elevation).T + root_px
+            residual_px = float(np.mean(np.linalg.norm(proj - target[0], axis=1)))
     return ImagePose(
         rotations=rot,
         positions=pos,
         normalised=normalised,
-        camera=ImageCamera(cam.azimuth, cam.elevation, cam.scale * best["radius"], root_px),
+        camera=ImageCamera(cam.azimuth, cam.elevation, scale, root_px),
         root_px=root_px,
         feature_set=best["feature_set"],
         energy=best["energy"],
-        residual_px=best["residual_px"],
+        residual_px=residual_px,
         alternative_rotations=alt_rot,
         alternative_positions=alt_pos,
         alternative_energy=float("nan") if alt is None else alt["energy"],
