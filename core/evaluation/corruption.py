@@ -24,6 +24,7 @@ import numpy as np
 from ..body.canonical import CANONICAL_JOINTS, CanonicalClip
 from ..errors import InputError
 from ..knowledge.knowledge_base import KnowledgeBase
+from ..solve import limb_outliers
 from ..solve.config import ImageConfig, RobustImageConfig
 from ..solve.image import _query, solve_image
 from ..solve.neighbours import retriever_for
@@ -32,13 +33,8 @@ from .image import synthetic_images
 from .metrics import rec_err, rec_rate
 from .video import check_held_out
 
-LIMBS = {
-    "left_arm": ("left_shoulder", "left_elbow", "left_wrist"),
-    "right_arm": ("right_shoulder", "right_elbow", "right_wrist"),
-    "left_leg": ("left_hip", "left_knee", "left_ankle"),
-    "right_leg": ("right_hip", "right_knee", "right_ankle"),
-}
-"""The limbs one corruption displaces (three joints each)."""
+LIMBS = limb_outliers.LIMBS
+"""The limbs one corruption displaces (three joints each): those the limb-outlier solve tests."""
 
 SIDES = ("left", "right")
 _HEIGHT_BONES = (("neck", "head"), ("chest", "neck"), ("spine", "chest"), ("pelvis", "spine"))

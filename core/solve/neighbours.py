@@ -27,7 +27,9 @@ from .local_model import align_hemisphere
 
 _Z = np.array([0.0, 0.0, 1.0])
 _QUERY_CHUNK = 256  # frames per kNN batch between progress reports
-_RETRIEVERS_KEPT = 6  # five joint sets per robust image solve (ch. 7.4), and one more
+# five joint sets per robust image solve (ch. 7.4), or F14 and the ten sets without limbs of
+# the limb-outlier solve (``limb_outliers.LIMB_SETS``), and one more
+_RETRIEVERS_KEPT = 12
 
 
 @dataclass(frozen=True, eq=False)

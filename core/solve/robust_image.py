@@ -46,6 +46,7 @@ from ..knowledge.knowledge_base import KnowledgeBase
 from .config import RobustImageConfig, load_image_config, load_robust_image_config
 from .image import ImageBatchResult, ImagePose, _query, _world, solve_image
 from .image_camera import ImageCamera, refine_camera, vote_view
+from .limb_outliers import kept_projection, projected_joints, solve_image_limbs
 from .neighbours import aligned_positions, retriever_for
 from .robust_energies import (
     anthropometric_energy,
@@ -294,6 +295,9 @@ def solve_image_robust(
     config = config or load_robust_image_config()
     t0 = time.perf_counter()
     names, points, conf = _checked_input(kb, points_up, joint_names, confidences)
+    if config.method == "limbs":
+        given = np.where(conf[:, None] > 0, points, np.nan)
+        return _limbs_result(kb, names, given, conf, config, t0)
     given = points[conf > 0]
     radius = float(np.sqrt(np.mean(np.sum((given - given.mean(axis=0)) ** 2, axis=1))))
     if radius < 1e-9:
@@ -332,6 +336,36 @@ def solve_image_robust(
     target[idx], target_w[idx] = x_hat, c_hat
     fitted = _fit(kb, positions, w, cam, target, target_w, config)
     return _result(kb, names, fitted, cam, sets, best, x_hat, outliers, config, t0, kept_poses)
+
+
+def _limbs_result(kb, names, points, conf, config, t0) -> RobustImagePose:
+    """``method = "limbs"``: the limb-outlier solve (``limb_outliers``) as a RobustImagePose:
+    joint_set is the feature set of the final retrieval, set_scores the last test's gains,
+    refined_points the input with the dropped joints replaced by the pose's projection."""
+    r = solve_image_limbs(
+        kb,
+        points,
+        names,
+        load_image_config(),
+        config.limb_threshold,
+        config.max_limbs,
+        config.limb_sets,
+        conf,
+    )
+    fields_ = {f.name: getattr(r, f.name) for f in dataclasses.fields(ImagePose)}
+    fields_["seconds"] = time.perf_counter() - t0
+    refined = np.where(r.outliers[:, None], projected_joints(kb, r, names), points)
+    kept = kept_projection(kb, r, names, config.k_w)
+    return RobustImagePose(
+        **fields_,
+        joint_set=r.feature_set,
+        set_scores={k: float(g) for k, g in r.gains[-1].items()},
+        refined_points=np.where(np.isfinite(refined), refined, projected_joints(kb, r, names)),
+        outliers=r.outliers,
+        iterations=len(r.outlier_limbs) + 1,
+        kept_projected=kept,
+        kept_weights=np.ones(len(kept)),
+    )
 
 
 def _ch6_result(kb, names, x_hat, sets, best, outliers, config, t0, kept_poses) -> RobustImagePose:

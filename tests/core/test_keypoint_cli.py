@@ -122,10 +122,11 @@ def test_solve_image_robust_takes_the_weights_of_the_file(robust, tmp_path, caps
     # weight 0 is "not given": exactly the solve without those joints
     np.testing.assert_allclose(zero, gone, atol=1e-9)
     assert np.abs(low - plain).max() > 1e-3  # the weights reach the solve
-    # on this two-clip knowledge base the robust solve already judges the arm wrong: measured
-    # rec_err 0.377 (weights 1), 0.384 (arm 0.05), 0.379 (arm 0), so no accuracy claim here
+    # on this two-clip knowledge base the robust solve (method "limbs") judges the arm wrong
+    # and drops it: measured rec_err 0.280 (weights 1), 0.379 (arm 0.05: too light for the
+    # limb test to judge it, it still enters the retrieval), 0.280 (arm 0); no accuracy claim
     errors = [rec_err(x, truth).mean() for x in (plain, low, zero)]
-    assert max(errors) - min(errors) < 0.05, errors
+    assert max(errors) - min(errors) < 0.15, errors
 
 
 def test_solve_video_takes_the_weights_of_the_file(solver_kb, tmp_path, capsys):

@@ -1,6 +1,7 @@
 """Robust single-image pose (seed ch. 7.4): the three energies, the joint sets' evidence and
 inference, recovery from a wrong limb, clicks mixed with detections, bad input."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -152,6 +153,10 @@ def _image(pose, az, el, scale=300.0):
     return scale * pose[idx] @ camera_axes(az, el).T + np.array([640.0, 360.0])
 
 
+# the seed's ch. 7.4 (method "sets"); the preset's "limbs" is tests/core/test_limb_outliers.py
+SETS = dataclasses.replace(load_robust_image_config(), method="sets")
+
+
 def test_robust_recovers_a_corrupted_held_out_frame(robust_kb, walk):
     rng = np.random.default_rng(5)
     errs = {"clean": [], "ch6": [], "robust": []}
@@ -160,13 +165,13 @@ def test_robust_recovers_a_corrupted_held_out_frame(robust_kb, walk):
         x = _image(truth, 40.0 + 8 * f, 20.0)
         bad, _ = corrupt_limbs(x, F14, 1, 300.0 * body_height(truth), rng, (0.3, 0.3))
         errs["clean"].append(
-            rec_err(solve_image_robust(robust_kb, x, F14).normalised[None], truth[None])[0]
+            rec_err(solve_image_robust(robust_kb, x, F14, config=SETS).normalised, truth)[0]
         )
         errs["ch6"].append(
             rec_err(solve_image(robust_kb, bad, F14).normalised[None], truth[None])[0]
         )
         errs["robust"].append(
-            rec_err(solve_image_robust(robust_kb, bad, F14).normalised[None], truth[None])[0]
+            rec_err(solve_image_robust(robust_kb, bad, F14, config=SETS).normalised, truth)[0]
         )
     m = {k: float(np.mean(v)) for k, v in errs.items()}
     # measured: clean 0.096, ch. 6 with the wrong limb 0.309, robust 0.149 (0.48 x ch. 6)
@@ -181,12 +186,12 @@ def test_clicks_mixed_with_detections(robust_kb, walk):
     wrist, ankle = F14.index("left_wrist"), F14.index("right_ankle")
     wrong[[wrist, ankle]] += np.array([[150.0, 80.0], [-140.0, 60.0]])
     conf = np.full(14, 0.6)  # a detector's scores ...
-    clean = solve_image_robust(robust_kb, x, F14, conf)
+    clean = solve_image_robust(robust_kb, x, F14, conf, SETS)
     mixed = wrong.copy()
     mixed[wrist] = x[wrist]  # ... the user corrects the wrist (a click), keeps the ankle
     conf_mixed = conf.copy()
     conf_mixed[wrist] = 1.0
-    r = solve_image_robust(robust_kb, mixed, F14, conf_mixed)
+    r = solve_image_robust(robust_kb, mixed, F14, conf_mixed, SETS)
     assert r.outliers[ankle] and not r.outliers[wrist]
     e_clean = rec_err(clean.normalised[None], truth[None])[0]
     e_mixed = rec_err(r.normalised[None], truth[None])[0]
@@ -213,14 +218,12 @@ def test_robust_preset_loads():
 
 
 def test_final_fit_ch6_solves_the_refined_2d(robust_kb, walk):
-    import dataclasses
-
     truth = walk[25]
     x = _image(truth, 240.0, 30.0)
     bad = x.copy()
     leg = [F14.index(j) for j in LIMBS["right_leg"]]
     bad[leg] += np.array([160.0, 40.0])
-    config = dataclasses.replace(load_robust_image_config(), final_fit="ch6")
+    config = dataclasses.replace(SETS, final_fit="ch6")
     r = solve_image_robust(robust_kb, bad, F14, config=config)
     assert set(np.flatnonzero(r.outliers)) == set(leg)
     ch6 = rec_err(solve_image(robust_kb, bad, F14).normalised[None], truth[None])[0]
