@@ -225,6 +225,11 @@ class OnlineLazyNeighbourhoodGraph:
         self._rings = np.empty((0, self.window))  # previous nodes' last Z costs, oldest first
         self._tails = np.full(1, np.inf)  # their ring sums without the oldest entry; inf last
         self._penalties = np.zeros(self.window - 1)  # last Z-1 frame penalties, 0 before reset
+        # Of the last frame pushed: each node's predecessor in the frame before (-1: its path
+        # starts there) and the frame's start penalty (NaN for a frame without neighbours).
+        # With the distances they determine the graph's state (``olng_history``).
+        self.links = np.empty(0, dtype=np.int32)
+        self.last_penalty = np.nan
 
     def state(self) -> dict[str, np.ndarray]:
         """The graph's memory of the last frame pushed (its nodes, their windowed costs and the
@@ -254,8 +259,16 @@ class OnlineLazyNeighbourhoodGraph:
         self._tails = np.array(state["tails"], dtype=np.float64)
         self._penalties = np.array(state["penalties"], dtype=np.float64)
 
+    def resume(self, poses, cameras, rings: np.ndarray, penalties: np.ndarray) -> None:
+        """Continue after a frame of nodes ``poses``, ``cameras`` (K,) whose windowed costs were
+        ``rings`` (K, window), the last window - 1 start penalties ``penalties``: the state
+        :meth:`push` leaves, rebuilt from a record of the frames (``olng_history``)."""
+        self._remember(np.asarray(poses, np.int64), np.asarray(cameras, np.int64), rings)
+        self._penalties = np.array(penalties, dtype=np.float64)
+
     def _gap(self, k: int) -> Selection:
         self.reset()
+        self.links, self.last_penalty = np.full(k, -1, dtype=np.int32), np.nan
         return empty_selection(min(self.k_hat, k))
 
     def _check(self, poses: Any, cameras: Any, distances: Any) -> tuple[np.ndarray, ...]:
@@ -318,7 +331,7 @@ class OnlineLazyNeighbourhoodGraph:
         frame without neighbours (which resets the graph)."""
         poses, cameras, distances = self._check(poses, cameras, distances)
         if np.all(poses < 0):
-            self.reset()
+            self._gap(len(poses))
             return np.full(len(poses), np.inf)
         return self._path_costs(poses, cameras, distances)
 
@@ -327,11 +340,13 @@ class OnlineLazyNeighbourhoodGraph:
         start = self._penalties.sum()
         prefix = np.broadcast_to(self._penalties, (k, self.window - 1))
         path = np.full(k, start)  # cost of the best path up to t-1 (inside the window)
+        links = np.full(k, -1, dtype=np.int32)
         if len(self._prev_poses) and self.window > 1:
             best, pred = self._best_predecessors(poses, cameras)
             extend = best <= start  # ties keep continuity
             path = np.where(extend, best, start)
             prefix = np.where(extend[:, None], self._rings[pred, 1:], prefix)
+            links = np.where(extend, pred, -1).astype(np.int32)
         rings = np.empty((k, self.window))
         rings[:, :-1] = prefix
         rings[:, -1] = distances
@@ -344,6 +359,7 @@ class OnlineLazyNeighbourhoodGraph:
         )
         if self.window > 1:
             self._penalties = np.append(self._penalties[1:], p)
+        self.links, self.last_penalty = links, float(p)
         return costs
 
     def _remember(self, poses: np.ndarray, cameras: np.ndarray, rings: np.ndarray) -> None:

@@ -114,6 +114,7 @@ def select_windows(
     two_way: bool = False,
     progress=None,
     keep=None,
+    record=None,
 ):
     """:func:`select_neighbours` over a clip of ``n_frames``, a window of ``window_frames``
     frames at a time: yields (first frame, Selection of that window), in order.
@@ -126,7 +127,8 @@ def select_windows(
     by default; a store on disk for long clips: ``keep[i] = state``, ``keep[i]``); then each
     window is asked for again, the forward graph continues through it and the backward graph,
     restored to the window's end, runs through it once more. ``progress`` as for
-    :func:`select_neighbours`.
+    :func:`select_neighbours`. ``record``: an ``olng_history.OLNGHistory`` to keep every
+    frame's kNN answer and path costs in (for a later ``OLNGHistory.update``).
     """
     settings = (window, k_hat, max_step, penalty_quantile, penalty)
     graph = OnlineLazyNeighbourhoodGraph(kb, *settings)
@@ -141,8 +143,13 @@ def select_windows(
         for a in starts:
             nb = frames_of(a, min(a + window_frames, n_frames))
             out = []
+            if record is not None:
+                record.record_frames(a, nb)
             for i in range(len(nb.valid)):
-                out.append(graph.push(*_Frames.frame(nb, i)))
+                if record is None:
+                    out.append(graph.push(*_Frames.frame(nb, i)))
+                else:
+                    out.append(_recorded_push(graph, nb, i, k_hat, record, a + i))
                 tick(a + i + 1)
             yield a, concatenated(out)
         return
@@ -154,9 +161,13 @@ def select_windows(
         a, b = starts[w], min(starts[w] + window_frames, n_frames)
         keep[w] = back.state()
         nb = frames_of(a, b)
+        if record is not None:
+            record.record_frames(a, nb)
         behind = []
         for i in reversed(range(b - a)):
             behind.append(back.path_costs(*_Frames.frame(nb, i)))
+            if record is not None:
+                record.record_pass("backward", a + i, behind[-1], back)
             done += 1
             tick(done)
         behind.reverse()
@@ -166,12 +177,27 @@ def select_windows(
         ahead = []
         for i in range(b - a):
             ahead.append(graph.path_costs(*_Frames.frame(nb, i)))
+            if record is not None:
+                record.record_pass("forward", a + i, ahead[-1], graph)
             tick(n_frames + a + i + 1)
         if w:
             back.restore(keep[w])
             behind = [back.path_costs(*_Frames.frame(nb, i)) for i in reversed(range(b - a))]
             behind.reverse()
         yield a, _two_way_window(nb, ahead, behind, k_hat)
+
+
+def _recorded_push(graph, nb, i: int, k_hat: int, record, t: int) -> Selection:
+    """``graph.push`` of frame i of ``nb`` (the same selection), its costs kept in ``record``
+    as frame t's."""
+    p, c, d = (np.asarray(x) for x in _Frames.frame(nb, i))
+    costs = graph.path_costs(p, c, d)
+    record.record_pass("forward", t, costs, graph)
+    if not nb.valid[i]:
+        return empty_selection(min(k_hat, len(p)))
+    return best_selection(
+        p.astype(np.int64), c.astype(np.int64), d.astype(np.float64), costs, k_hat
+    )
 
 
 def _two_way_window(nb, ahead: list, behind: list, k_hat: int) -> Selection:

@@ -26,11 +26,19 @@ from ..knowledge.knowledge_base import KnowledgeBase
 from .camera import VideoCamera
 from .config import SolverConfig, load_solver_config
 from .known_poses import known_poses_from_tracks
-from .neighbours import heading_quat
+from .neighbours import WeightedNeighbours, heading_quat
+from .resolve_cache import (
+    REFIT_MAX_NFEV,
+    FitState,
+    ResolveCache,
+    fit_inputs,
+    requery,
+    result_digest,
+)
 from .result import SolveResult
 from .root_path import root_path
 from .video import FrameFit, blend_gaps, known_mask, solve_frames
-from .windows import retrieve_windows, window_frames, window_store
+from .windows import WindowedNeighbours, retrieve_windows, window_frames, window_store
 
 DEFAULT_WINDOW = 60
 """Frames re-solved around the current one (clipped to the clip)."""
@@ -71,6 +79,7 @@ def resolve_window(
     config: SolverConfig | None = None,
     window: int = DEFAULT_WINDOW,
     blend: int = DEFAULT_BLEND,
+    cache: ResolveCache | None = None,
 ) -> SolveResult:
     """The result with the frames around ``frame`` solved again from ``tracks``.
 
@@ -83,6 +92,10 @@ def resolve_window(
     config : the solver settings (default: the pfv preset); use the result's own.
     window : frames re-solved, ``window_span(M, frame, window)``.
     blend : frames of cross-fade at each inner edge of the window (``fade_weights``).
+    cache : the ``resolve_cache.ResolveCache`` of the clip's solve (``solve_with_cache``), if
+        any: used when it is the cache of ``result`` with these settings and knowledge base
+        (``cache.last`` says whether it was and what it did), and updated; else the window is
+        solved without it.
 
     Returns
     -------
@@ -92,6 +105,11 @@ def resolve_window(
     t0 = time.perf_counter()
     config = config or load_solver_config("pfv")
     m = _check(kb, tracks, result, frame, window, blend)
+    if cache is not None:
+        refused = cache.refusal(kb, tracks, result, config)
+        cache.last = {"used": not refused, "refused": refused}
+        if not refused:
+            return _resolve_cached(cache, tracks, result, window_span(m, frame, window), blend)
     first, end = window_span(m, frame, window)
     pad = config.window if config.use_olng else 0
     lo, hi = max(0, first - pad), min(m, end + pad)
@@ -112,10 +130,88 @@ def resolve_window(
         rot, _ = blend_gaps(kb, fit.rotations, fit.positions, fitted)
     new_camera = fit.camera.as_array()[span[0] : span[1]]
     inner = rot[span[0] : span[1]]
-    merged = _merge(kb, tracks, config, result, (first, end), inner, new_camera, turn, blend)
+    w = fade_weights(first, end, m, blend)
+    merged = _merge(kb, tracks, config, result, (first, end), inner, new_camera, turn, w)
     seconds = {"retrieval": t1 - t0, "solve": time.perf_counter() - t1}
     seconds["total"] = time.perf_counter() - t0
     return replace(merged, seconds=seconds)
+
+
+def _resolve_cached(cache: ResolveCache, tracks: Tracks, result, window, blend) -> SolveResult:
+    """``resolve_window`` from the clip's cache (``resolve_cache``): the changed frames queried
+    again, the frames from the window's first changed fit input to ``blend`` frames after its
+    last one fitted again, merged into ``result``.
+
+    The refitted span fades into the old fit over its last ``blend`` frames (unless it ends
+    with the window, which fades as in the uncached re-solve), and over its first ones when the
+    frame before it shows a blend rather than its fit.
+    """
+    t0 = time.perf_counter()
+    kb, config = cache.kb, cache.config
+    m, (first, end) = tracks.n_frames, window
+    requery(cache, tracks)
+    t1 = time.perf_counter()
+    key = result_digest(result)
+    state = cache.fits[key]
+    cache.fits.move_to_end(key)
+    inputs = fit_inputs(tracks.image_up(), tracks.point_weights(), tracks.keyframes)
+    inside = np.flatnonzero(state.changed(inputs, cache.selection_keys)[first:end]) + first
+    cache.last.setdefault("requeried", np.zeros(0, dtype=np.int64))
+    cache.last["refit"] = None
+    if not len(inside):  # nothing the window's fit reads has changed
+        seconds = {"retrieval": t1 - t0, "solve": 0.0, "total": time.perf_counter() - t0}
+        return replace(result, seconds=seconds)
+    s0, s1 = int(inside[0]), min(end, int(inside[-1]) + 1 + blend)
+    fit, known = _refit(cache, tracks, state, s0)
+    solve_frames(fit, span=(s0, s1))
+    raw = fit.rotations[s0:s1].copy(), fit.positions[s0:s1].copy()
+    fitted = fit.neighbours.valid | known_mask(known, m)
+    fitted[:s0] = fitted[s1:] = True  # the old fit's frames
+    rot, _ = blend_gaps(kb, fit.rotations, fit.positions, fitted)
+    w = _span_weights(fade_weights(first, end, m, blend), (first, end), (s0, s1), blend, state)
+    new_camera = fit.camera.as_array()[s0:s1]
+    turn = _world_turn(kb, tracks)
+    merged = _merge(kb, tracks, config, result, (s0, s1), rot[s0:s1], new_camera, turn, w)
+    seconds = {"retrieval": t1 - t0, "solve": time.perf_counter() - t1}
+    seconds["total"] = time.perf_counter() - t0
+    merged = replace(merged, seconds=seconds)
+    cache.remember(
+        merged, state.refitted((s0, s1), inputs, cache.selection_keys, raw, new_camera, w)
+    )
+    cache.last["refit"] = (s0, s1)
+    return merged
+
+
+def _span_weights(window_w: np.ndarray, window, span, blend: int, state) -> np.ndarray:
+    """(s1 - s0,) the new fit's weights in the refitted span s0..s1-1: the window's fades, a
+    fade out over the span's last ``blend`` frames when it ends inside the window, and a fade
+    in over its first ones when the frame before it does not show its fit."""
+    (first, end), (s0, s1) = window, span
+    n = s1 - s0
+    w = np.array(window_w[s0 - first : s1 - first])
+    if s1 < end:
+        w = np.minimum(w, fade_weights(0, n, n + 1, blend))  # falls over the last frames
+    if s0 > first and not state.shown[s0 - 1]:
+        w = np.minimum(w, fade_weights(1, n + 1, n + 1, blend))  # rises over the first ones
+    return w
+
+
+def _refit(cache: ResolveCache, tracks: Tracks, state: FitState, s0: int):
+    """The FrameFit of the clip seeded with ``state``'s fit, the camera estimate from frame s0
+    on, the history's selection; and the known poses."""
+    config = cache.config
+    sel = cache.history.selection
+    weights = sel.weights**config.weight_power if config.use_olng else sel.weights
+    nb = WeightedNeighbours(sel.poses, sel.cameras, weights, sel.valid)
+    neighbours = WindowedNeighbours.of(nb, len(nb))
+    camera = np.array(state.camera)
+    camera[s0:] = cache.camera_estimate[s0:]
+    known = known_poses_from_tracks(cache.kb, tracks)
+    refit = replace(config, max_nfev=min(config.max_nfev, REFIT_MAX_NFEV))
+    fit = FrameFit.start(cache.kb, tracks, refit, _camera(camera), neighbours, known)
+    fit.rotations[:] = state.rotations
+    fit.positions[:] = state.positions
+    return fit, known
 
 
 def _check(kb, tracks, result, frame, window, blend) -> int:
@@ -163,16 +259,16 @@ def _seed(fit: FrameFit, result: SolveResult, lo: int, hi: int, span, turn) -> N
     fit.positions[outside] = pos[outside]
 
 
-def _merge(kb, tracks, config, result, window, rot_view, new_camera, turn, blend) -> SolveResult:
+def _merge(kb, tracks, config, result, window, rot_view, new_camera, turn, w) -> SolveResult:
     """The result with frames window[0]..window[1]-1 replaced by the new solve, faded in.
 
-    rot_view (n, J, 4): the new rotations in each frame's view; new_camera (n, 5): its camera.
+    rot_view (n, J, 4): the new rotations in each frame's view; new_camera (n, 5): its camera;
+    w (n,): the new solve's weight in each frame (``fade_weights``).
     The camera is blended (the azimuth the short way round), the rotations slerped from the
     old ones, positions follow by forward kinematics and the root path by the blended camera's
     change of ``root_path.root_path``.
     """
     first, end = window
-    w = fade_weights(first, end, len(result.rotations), blend)
     camera = np.array(result.camera)
     step = new_camera - camera[first:end]
     step[:, 0] = (step[:, 0] + 180.0) % 360.0 - 180.0

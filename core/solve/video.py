@@ -49,6 +49,7 @@ def solve_motion(
     config: SolverConfig | None = None,
     progress=None,
     neighbours: WeightedNeighbours | None = None,
+    keep=None,
 ) -> SolveResult:
     """Reconstruct a full-body motion from 2D tracks.
 
@@ -61,19 +62,27 @@ def solve_motion(
     neighbours: optional neighbours to solve from instead of retrieving, shaped like
     :func:`~core.solve.neighbours.retrieve`'s result (e.g. another retrieval, or an oracle in a
     benchmark).
+    keep: what a later re-solve reads (``resolve_cache.solve_with_cache`` passes it): its
+    ``history`` records the retrieval, ``started(camera)`` and ``fitted(fit)`` take the camera
+    estimate and the frame fit before the gaps are blended.
     """
     config = config or load_solver_config("ch5")
     rows = kb.n_poses * kb.n_cameras
     config = replace(config, stream_frames=window_frames(config, rows))
     with window_store(tracks.n_frames, config.stream_frames) as store:
-        return _solve_motion(kb, tracks, config, progress, neighbours, store)
+        return _solve_motion(kb, tracks, config, progress, neighbours, store, keep)
 
 
-def _solve_motion(kb, tracks, config, progress, neighbours, store) -> SolveResult:
+def _solve_motion(kb, tracks, config, progress, neighbours, store, keep=None) -> SolveResult:
     t0 = time.perf_counter()
     if neighbours is None:
         neighbours = retrieve_windows(
-            kb, tracks, config, store, progress=_retrieval_progress(progress)
+            kb,
+            tracks,
+            config,
+            store,
+            progress=_retrieval_progress(progress),
+            record=None if keep is None else keep.history,
         )
     else:
         check_tracks(kb, tracks)
@@ -85,8 +94,12 @@ def _solve_motion(kb, tracks, config, progress, neighbours, store) -> SolveResul
     if known is not None:
         cam = anchored_camera(cam, known)
     t2 = time.perf_counter()
+    if keep is not None:
+        keep.started(cam)
     fit = FrameFit.start(kb, tracks, config, cam, neighbours, known)
     solve_frames(fit, _frames_progress(progress))
+    if keep is not None:
+        keep.fitted(fit)
     fitted = neighbours.valid | known_mask(known, len(neighbours))
     rot, pos = blend_gaps(kb, fit.rotations, fit.positions, fitted)
     residual = fit.residual_px

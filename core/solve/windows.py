@@ -145,12 +145,15 @@ def retrieve_windows(
     config: SolverConfig,
     store: WindowStore,
     progress=None,
+    record=None,
 ) -> WindowedNeighbours:
     """kNN (+ OLNG) neighbours of every frame, (M, K_hat), found and kept window by window.
 
     The same neighbours as :func:`~core.solve.neighbours.retrieve`; only one window's kNN
     answer, (``config.stream_frames``, K), is in memory at a time.
     progress: optional callable(fraction), raising from it stops the retrieval.
+    record: optional ``olng_history.OLNGHistory`` of the clip that keeps every frame's kNN
+    answer, path costs and selection (``resolve_cache.history_for`` makes one).
     """
     usable = check_tracks(kb, tracks)
     retrievers = {name: retriever_for(kb, name) for name in usable}
@@ -166,6 +169,10 @@ def retrieve_windows(
     if not config.use_olng:
         for a in range(0, m, wf):
             nb = knn(a, min(a + wf, m))
+            if record is not None:
+                record.record_frames(a, nb)
+                for i in range(len(nb)):
+                    record.select_frame(a + i)
             out.put(
                 a,
                 WeightedNeighbours(
@@ -185,8 +192,11 @@ def retrieve_windows(
         two_way=config.two_way,
         progress=progress,
         keep=store,
+        record=record,
     )
     for a, sel in windows:
+        if record is not None:
+            record.record_selection(a, sel)
         out.put(
             a,
             WeightedNeighbours(sel.poses, sel.cameras, sel.weights**config.weight_power, sel.valid),
