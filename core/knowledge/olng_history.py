@@ -68,6 +68,7 @@ class OLNGHistory:
     costs, links : {"forward", "backward"} -> (M, K) path costs, predecessor links (-1: the path
     starts in that frame); "backward" only for a two-way graph.
     selection : the Selection of every frame (M, K_hat), as ``selection.select_windows`` gives.
+    ran : {pass: (M,) bool} the frames the last :meth:`update` ran each pass through again.
     """
 
     def __init__(self, n_frames: int, k: int, settings: GraphSettings) -> None:
@@ -83,6 +84,7 @@ class OLNGHistory:
         self.costs = {p: np.full((m, k), np.inf) for p in passes}
         self.links = {p: np.full((m, k), -1, dtype=np.int32) for p in passes}
         kh = min(settings.k_hat, k)
+        self.ran: dict[str, np.ndarray] = {}
         self.selection = Selection(
             np.full((m, kh), -1, dtype=np.int64),
             np.full((m, kh), -1, dtype=np.int64),
@@ -143,9 +145,11 @@ class OLNGHistory:
             self.record_frames(int(t), _Answer.one(answers, i))
         touched = np.zeros(len(self), dtype=bool)
         touched[frames] = True
+        self.ran = {}
         if len(frames):
             for name in self.costs:
-                touched |= self._rerun(kb, name, frames)
+                self.ran[name] = self._rerun(kb, name, frames)
+                touched |= self.ran[name]
         for t in np.flatnonzero(touched):
             self.select_frame(int(t))
         changed = self.selection.valid != old_valid
@@ -185,25 +189,33 @@ class OLNGHistory:
         at[order] = np.arange(m)  # frame -> its place in this pass
         places = np.sort(at[changed])
         graph = self.settings.graph(kb, reverse=name == "backward")
-        u = int(places[0])
-        if u > 0:
-            self._restore(graph, order, u - 1)
-        is_changed = np.zeros(m, dtype=bool)
-        is_changed[places] = True
-        same = 0  # consecutive frames run whose links are the recorded ones
         run = np.zeros(m, dtype=bool)
+        u, same = self._start(graph, order, int(places[0])), 0
         while u < m:
             t = int(order[u])
             old_links = self.links[name][t].copy()
             costs = graph.path_costs(*self.frame(t))
             self.record_pass(name, t, costs, graph)
             run[t] = True
+            # links as recorded over the last Z - 1 frames, none of the last Z changed: the
+            # state after u is the recorded one, and so is everything up to the next change
             same = same + 1 if np.array_equal(graph.links, old_links) else 0
-            clean = u - places[places <= u].max() >= z  # frames u-z+1..u unchanged
-            if clean and same >= z - 1:
-                break  # the state after u is the recorded one: so is everything after it
+            if u - places[places <= u].max() >= z and same >= z - 1:
+                later = places[places > u]
+                if not len(later):
+                    break
+                u, same = self._start(graph, order, int(later[0])), 0
+                continue
             u += 1
         return run
+
+    def _start(self, graph: OnlineLazyNeighbourhoodGraph, order: np.ndarray, u: int) -> int:
+        """``graph`` as it was before place u of its pass (rebuilt from the record); u."""
+        if u > 0:
+            self._restore(graph, order, u - 1)
+        else:
+            graph.reset()
+        return u
 
     def _restore(self, graph: OnlineLazyNeighbourhoodGraph, order: np.ndarray, u: int) -> None:
         """Put ``graph`` in its state after the frame at place u of the pass, rebuilt from the
