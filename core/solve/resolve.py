@@ -155,7 +155,8 @@ def _resolve_cached(cache: ResolveCache, tracks: Tracks, result, window, blend) 
     state = cache.fits[key]
     cache.fits.move_to_end(key)
     inputs = fit_inputs(tracks.image_up(), tracks.point_weights(), tracks.keyframes)
-    inside = np.flatnonzero(state.changed(inputs, cache.selection_keys)[first:end]) + first
+    moved = state.moved(inputs)  # the frames whose tracks changed
+    inside = np.flatnonzero((moved | state.reselected(cache.selection_keys))[first:end]) + first
     cache.last.setdefault("requeried", np.zeros(0, dtype=np.int64))
     cache.last["refit"] = None
     if not len(inside):  # nothing the window's fit reads has changed
@@ -163,7 +164,7 @@ def _resolve_cached(cache: ResolveCache, tracks: Tracks, result, window, blend) 
         return replace(result, seconds=seconds)
     s0, s1 = int(inside[0]), min(end, int(inside[-1]) + 1 + blend)
     fit, known = _refit(cache, tracks, state, s0)
-    solve_frames(fit, span=(s0, s1))
+    _solve_span(fit, (s0, s1), moved)
     raw = fit.rotations[s0:s1].copy(), fit.positions[s0:s1].copy()
     fitted = fit.neighbours.valid | known_mask(known, m)
     fitted[:s0] = fitted[s1:] = True  # the old fit's frames
@@ -180,6 +181,18 @@ def _resolve_cached(cache: ResolveCache, tracks: Tracks, result, window, blend) 
     )
     cache.last["refit"] = (s0, s1)
     return merged
+
+
+def _solve_span(fit: FrameFit, span, moved: np.ndarray) -> None:
+    """Fit frames s0..s1-1 again: those whose tracks moved with the preset's LM evaluations,
+    the others (only their neighbours or previous frames changed) with REFIT_MAX_NFEV."""
+    full, few = fit.config, replace(fit.config, max_nfev=min(fit.config.max_nfev, REFIT_MAX_NFEV))
+    s0, s1 = span
+    edges = np.flatnonzero(np.diff(np.r_[-1, moved[s0:s1].astype(int), -1]) != 0) + s0
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        fit.config = full if moved[a] else few
+        solve_frames(fit, span=(a, b))
+    fit.config = full
 
 
 def _span_weights(window_w: np.ndarray, window, span, blend: int, state) -> np.ndarray:
@@ -207,8 +220,7 @@ def _refit(cache: ResolveCache, tracks: Tracks, state: FitState, s0: int):
     camera = np.array(state.camera)
     camera[s0:] = cache.camera_estimate[s0:]
     known = known_poses_from_tracks(cache.kb, tracks)
-    refit = replace(config, max_nfev=min(config.max_nfev, REFIT_MAX_NFEV))
-    fit = FrameFit.start(cache.kb, tracks, refit, _camera(camera), neighbours, known)
+    fit = FrameFit.start(cache.kb, tracks, config, _camera(camera), neighbours, known)
     fit.rotations[:] = state.rotations
     fit.positions[:] = state.positions
     return fit, known

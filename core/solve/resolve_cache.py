@@ -49,8 +49,9 @@ solved without one and re-solved without it."""
 FITS_KEPT = 8
 """Results remembered per cache (the last re-solves: undo and redo find theirs)."""
 REFIT_MAX_NFEV = 5
-"""LM evaluations per refitted frame (the preset's, if fewer): pfv's 10 cost twice the time
-for no better accuracy in a window (benchmarks/VIDEO_RESULTS.md, issue 14)."""
+"""LM evaluations per refitted frame whose tracks did not change (the preset's, if fewer; a
+frame whose tracks changed gets the preset's): pfv's 10 cost twice the time for the same
+accuracy in the window (benchmarks/VIDEO_RESULTS.md, issue 14)."""
 REJOIN_MM = 1.0
 REJOIN_DEG = 0.1
 
@@ -74,11 +75,15 @@ class FitState:
     camera: np.ndarray
     shown: np.ndarray
 
-    def changed(self, inputs, selection: np.ndarray) -> np.ndarray:
-        """(M,) frames whose fit inputs (``fit_inputs``, selection digests) are not these."""
+    def moved(self, inputs) -> np.ndarray:
+        """(M,) frames whose tracks (``fit_inputs``: points, weights, key frames) are not these."""
         points, weights, keyframe = inputs
-        out = np.any(self.selection != selection, axis=1) | (self.keyframe != keyframe)
-        return out | changed_frames(self.points, points) | changed_frames(self.weights, weights)
+        out = changed_frames(self.points, points) | changed_frames(self.weights, weights)
+        return out | (self.keyframe != keyframe)
+
+    def reselected(self, selection: np.ndarray) -> np.ndarray:
+        """(M,) frames whose selection digests (M, 16) are not these."""
+        return np.any(self.selection != selection, axis=1)
 
     def refitted(self, span, inputs, selection, raw, camera, w) -> "FitState":
         """This state with frames s0..s1-1 fitted again from ``inputs`` and ``selection``: raw

@@ -168,6 +168,7 @@ def run(request: Request) -> dict:
         clip_name=clip.name,
         frame_start=float(clip.frame_start),
         scene_fps=armature.fps_from_scene(context.scene),
+        keep=False,
     )
     config = solve.config
     say(f"solving {tracks.n_frames} frames with preset {config.name} (k {config.k})")

@@ -3,9 +3,18 @@
 ``pose_from_video.reconstruct`` solves the active clip's tracks (tracks named with canonical
 joint names) against the knowledge base and makes a new armature with a new action; running it
 again makes another. ``pose_from_video.resolve`` solves a result's source clip again with
-another solver preset, also into a new armature.
+another solver preset, also into a new armature. ``pose_from_video.resolve_around_frame``
+solves the frames around the current one again and re-keys them.
+
+Each human solve keeps its ``core.solve.resolve_cache.ResolveCache`` here (the last
+``CACHES_KEPT``), so that *Re-solve Around Frame* queries and fits again only what the edited
+markers reach. A cache is never trusted: it serves a re-solve only when the result stored on
+the armature is one it made (a digest of the arrays: after an undo, redo, or a result solved
+elsewhere, it is not, unless it made that one too) and the knowledge base and settings are its
+own; it compares the tracks frame by frame. Otherwise the window is solved without it.
 """
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +29,7 @@ from ...core.formats.tracks import Tracks
 from ...core.knowledge.knowledge_base import KBSettings
 from ...core.solve.config import SolverConfig, load_solver_config
 from ...core.solve.resolve import DEFAULT_WINDOW, resolve_window, window_span
+from ...core.solve.resolve_cache import ResolveCache, solve_with_cache
 from ...core.solve.result import SolveResult
 from ...core.solve.video import solve_motion
 from .. import armature, preferences
@@ -27,6 +37,27 @@ from ..jobs import JobOperator, Progress, scaled
 from . import bridge, kb, marker_sets, properties
 from .markers import clip_from_context
 from .quadruped_reconstruct import quadruped_request
+
+CACHES_KEPT = 2
+"""Solves whose caches are kept for re-solves (each about 160 KiB per frame at k = 4096)."""
+_CACHES: list[ResolveCache] = []  # newest last
+_CACHES_LOCK = threading.Lock()  # solves and re-solves run in a job's thread
+
+
+def keep_cache(cache: ResolveCache | None) -> None:
+    """Keep a solve's cache (the oldest goes when more than CACHES_KEPT are kept)."""
+    if cache is None:
+        return
+    with _CACHES_LOCK:
+        _CACHES.append(cache)
+        del _CACHES[:-CACHES_KEPT]
+
+
+def cache_for(result: SolveResult) -> ResolveCache | None:
+    """The kept cache that made ``result`` (a solve or re-solve of it), if any."""
+    with _CACHES_LOCK:
+        caches = list(reversed(_CACHES))
+    return next((c for c in caches if c.knows(result)), None)
 
 
 @dataclass
@@ -39,14 +70,18 @@ class SolveRequest:
     clip_name: str
     frame_start: float  # scene frame of the tracks' frame 0
     scene_fps: float
+    keep: bool = True  # keep the solve's cache for re-solves (not in a batch run)
 
     def run(self, progress: Progress | None = None) -> SolveResult:
         """The SolveResult (knowledge base from memory, the cache or a build, then the solve)."""
         dirs, folder, settings = self.kb_location
         knowledge = kb.knowledge_base(dirs, folder, settings, progress=scaled(progress, 0.0, 0.2))
-        return solve_motion(
-            knowledge, self.tracks, self.config, progress=scaled(progress, 0.2, 1.0)
-        )
+        progress = scaled(progress, 0.2, 1.0)
+        if not self.keep:
+            return solve_motion(knowledge, self.tracks, self.config, progress=progress)
+        result, cache = solve_with_cache(knowledge, self.tracks, self.config, progress=progress)
+        keep_cache(cache)
+        return result
 
     @property
     def time_mapped(self) -> bool:
@@ -237,12 +272,17 @@ class WindowRequest:
     object_name: str
     frame: int
     window: int
+    cached: bool = False  # whether the run re-solved from a solve's cache
 
     def run(self, progress: Progress | None = None) -> SolveResult:
         dirs, folder, settings = self.request.kb_location
         knowledge = kb.knowledge_base(dirs, folder, settings, progress=scaled(progress, 0.0, 0.5))
-        r = self.request
-        return resolve_window(knowledge, r.tracks, self.result, self.frame, r.config, self.window)
+        r, cache = self.request, cache_for(self.result)
+        out = resolve_window(
+            knowledge, r.tracks, self.result, self.frame, r.config, self.window, cache=cache
+        )
+        self.cached = cache is not None and cache.last.get("used", False)
+        return out
 
 
 def window_request(context: bpy.types.Context, window: int) -> WindowRequest:
@@ -326,7 +366,8 @@ class POSE_FROM_VIDEO_OT_resolve_around_frame(JobOperator, bpy.types.Operator):
             {"INFO"},
             f"'{obj.name}': frames {shown[0]}-{shown[1]} re-solved in "
             f"{1000 * result.seconds['total']:.0f} ms, mean residual "
-            f"{float(np.nanmean(result.residual_px[first:end])):.1f} px there",
+            f"{float(np.nanmean(result.residual_px[first:end])):.1f} px there"
+            + (" (from the solve's cache)" if request.cached else ""),
         )
         return {"FINISHED"}
 

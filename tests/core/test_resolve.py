@@ -6,14 +6,17 @@ K = 512, window 20 around frame 20, blend 4).
 """
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from core.errors import InputError
 from core.formats.tracks import Tracks
+from core.solve import resolve_cache
 from core.solve.config import load_solver_config
 from core.solve.resolve import fade_weights, resolve_window, window_span
+from core.solve.resolve_cache import solve_with_cache
 from core.solve.video import solve_motion
 
 PFV = load_solver_config("pfv").with_k(512)
@@ -191,3 +194,186 @@ def test_tracks_between():
     assert part.keyframes == (0, 2)
     with pytest.raises(InputError, match=re.escape("0 <= first < end <= 5, got 3..2")):
         tracks.between(3, 3)
+
+
+# -- the cached re-solve (core/solve/resolve_cache.py) ----------------------------------------
+
+OTHER = 35  # a frame outside the window 10-29
+
+
+@pytest.fixture
+def cache(solver_kb, walk):
+    """A fresh cache of the walk's solve (the tests below change it)."""
+    tracks, _, _ = walk
+    return solve_with_cache(solver_kb, tracks, PFV)
+
+
+@pytest.fixture(scope="module")
+def cached(solver_kb, walk):
+    """The cached re-solve of the edited walk: its start, result and what the cache did."""
+    tracks, _, edited = walk
+    full, c = solve_with_cache(solver_kb, tracks, PFV)
+    new = resolve_window(solver_kb, edited, full, FRAME, PFV, window=WINDOW, blend=BLEND, cache=c)
+    return full, new, dict(c.last)
+
+
+def test_a_solve_keeping_its_cache_is_the_same_solve(walk, cache):
+    _, old, _ = walk
+    full, c = cache
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(full, name), getattr(old, name), name)
+    assert c.knows(full) and c.knows(old)  # the same numbers
+
+
+def test_the_cached_re_solve_changes_only_the_frames_its_edit_reaches(walk, cached):
+    full, new, last = cached
+    first, end = window_span(len(full.rotations), FRAME, WINDOW)
+    assert last["used"] and last["requeried"].tolist() == [FRAME]
+    s0, s1 = last["refit"]
+    # the OLNG reaches back before the moved frame (two-way); measured 10..30, the window
+    assert first <= s0 < FRAME < s1 <= end
+    outside = np.r_[0:s0, s1 : len(full.rotations)]
+    for name in ARRAYS:
+        a, b = getattr(full, name), getattr(new, name)
+        assert np.array_equal(a[outside], b[outside], equal_nan=True), name
+        assert not np.array_equal(a[s0:s1], b[s0:s1]), name
+    assert set(new.seconds) == {"retrieval", "solve", "total"}
+
+
+def test_the_cached_re_solve_agrees_with_the_uncached_one(
+    solver_kb, held_out, walk, resolved, cached
+):
+    """Not the same numbers: the cached re-solve fits from the full solve's camera estimate
+    (not its refined camera), only the frames whose inputs changed and those after them, with
+    5 LM evaluations where only the neighbours changed. Measured: mean joint difference 0.50 cm
+    over the window (1.5 at the moved frame), errors against the truth 2.76 (uncached) and 2.82
+    cm (cached; 2.75 before the move), the moved marker 36.5 px -> 3.3 / 3.7 px."""
+    _, old, edited = walk
+    _, new, _ = cached
+    first, end = window_span(len(old.rotations), FRAME, WINDOW)
+    diff = np.linalg.norm(new.root_relative - resolved.root_relative, axis=-1).mean(axis=-1)
+    assert diff[first:end].mean() < 0.01 and diff.max() < 0.03  # metres
+    truth = held_out.truth[first:end]
+
+    def error(r) -> float:
+        return float(np.linalg.norm(r.normalised[first:end] - truth, axis=-1).mean())
+
+    assert error(new) < 1.05 * error(resolved)
+    before = marker_error_px(old, edited, solver_kb, "right_wrist", FRAME)
+    assert marker_error_px(new, edited, solver_kb, "right_wrist", FRAME) < 0.15 * before
+
+
+def test_no_jump_at_the_seams_of_the_cached_re_solve(cached):
+    """As test_no_jump_at_the_window_edges, at the refitted span's edges and the fades inside
+    it (measured excess 0.04 (positions), 0.14 (rotations) of the median step)."""
+    full, new, last = cached
+    s0, s1 = last["refit"]
+    seams = np.r_[max(s0 - 1, 0) : s0 + BLEND, s1 - BLEND - 1 : s1]
+    for steps, name in ((position_steps, "root_relative"), (rotation_steps, "rotations")):
+        before, after = steps(getattr(full, name)), steps(getattr(new, name))
+        excess = (after[seams] - before[seams]) / np.median(before)
+        assert excess.max() < 0.25, steps.__name__
+
+
+def test_unchanged_tracks_leave_the_cached_result_as_it_is(solver_kb, walk, cache):
+    _, _, edited = walk
+    full, c = cache
+    once = resolve_window(solver_kb, edited, full, FRAME, PFV, window=WINDOW, blend=BLEND, cache=c)
+    again = resolve_window(solver_kb, edited, once, FRAME, PFV, window=WINDOW, blend=BLEND, cache=c)
+    assert c.last["used"] and c.last["refit"] is None and len(c.last["requeried"]) == 0
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(again, name), getattr(once, name), name)
+
+
+def test_a_marker_moved_on_another_frame_is_queried_again_not_stale(solver_kb, walk, cache):
+    """After a re-solve around FRAME, a marker moved on frame OTHER (outside that window): the
+    next re-solve around FRAME queries OTHER again, the history is the retrieval of the tracks
+    as they are now, and the window's frames whose neighbours that moved (the two-way OLNG
+    reaches back from OTHER into the window: measured from frame 18) are fitted again; the
+    re-solve around OTHER then follows the marker there."""
+    _, old, edited = walk
+    full, c = cache
+    args = {"window": WINDOW, "blend": BLEND, "cache": c}
+    once = resolve_window(solver_kb, edited, full, FRAME, PFV, **args)
+    selected = c.history.selection.poses.copy()
+    both = moved(edited, "left_ankle", OTHER, np.array([-20.0, 12.0]))
+    both = Tracks(both.points, both.joint_names, both.fps, both.image_size, (FRAME, OTHER))
+    again = resolve_window(solver_kb, both, once, FRAME, PFV, **args)
+    assert c.last["used"] and c.last["requeried"].tolist() == [OTHER]
+    fresh = solve_with_cache(solver_kb, both, PFV)[1].history.selection
+    np.testing.assert_array_equal(c.history.selection.poses, fresh.poses)
+    np.testing.assert_allclose(c.history.selection.weights, fresh.weights, rtol=0, atol=1e-12)
+    first, end = window_span(len(old.rotations), FRAME, WINDOW)
+    reached = np.flatnonzero(np.any(selected != fresh.poses, axis=1))
+    s0, s1 = c.last["refit"]
+    assert s0 == max(first, reached.min()) and s1 == end
+    np.testing.assert_array_equal(again.positions[:s0], once.positions[:s0])
+    np.testing.assert_array_equal(again.positions[end:], once.positions[end:])
+    there = resolve_window(solver_kb, both, again, OTHER, PFV, **args)
+    s0, s1 = c.last["refit"]
+    assert s0 < OTHER < s1
+    before = marker_error_px(old, both, solver_kb, "left_ankle", OTHER)
+    assert marker_error_px(there, both, solver_kb, "left_ankle", OTHER) < 0.3 * before
+    first, _ = window_span(len(old.rotations), OTHER, WINDOW)
+    np.testing.assert_array_equal(there.positions[:first], again.positions[:first])
+
+
+def test_a_re_solve_after_undo_finds_its_result(solver_kb, walk, cache, cached):
+    """Undo puts the first result back on the armature: the cache still knows it and re-solves
+    it to the same numbers as the first time (and as another cache of the same solve)."""
+    _, _, edited = walk
+    full, c = cache
+    once = resolve_window(solver_kb, edited, full, FRAME, PFV, window=WINDOW, blend=BLEND, cache=c)
+    undone = resolve_window(
+        solver_kb, edited, full, FRAME, PFV, window=WINDOW, blend=BLEND, cache=c
+    )
+    assert c.last["used"]
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(undone, name), getattr(once, name), name)
+        np.testing.assert_array_equal(getattr(undone, name), getattr(cached[1], name), name)
+
+
+def test_a_cache_that_does_not_fit_is_not_used(solver_kb, walk, cache):
+    """Other settings or a result the cache did not make: the re-solve is the uncached one, bit
+    for bit; another knowledge base or tracks of other joints are refused too."""
+    tracks, old, edited = walk
+    full, c = cache
+    args = {"window": WINDOW, "blend": BLEND}
+    other = PFV.with_k(256)
+    got = resolve_window(solver_kb, edited, full, FRAME, other, cache=c, **args)
+    assert not c.last["used"] and c.last["refused"] == "other solver settings"
+    np.testing.assert_array_equal(
+        got.positions, resolve_window(solver_kb, edited, full, FRAME, other, **args).positions
+    )
+    nudged = replace(full, root_trajectory=full.root_trajectory + 1e-9)
+    got = resolve_window(solver_kb, edited, nudged, FRAME, PFV, cache=c, **args)
+    assert c.last["refused"] == "a result it did not make"
+    np.testing.assert_array_equal(
+        got.positions, resolve_window(solver_kb, edited, nudged, FRAME, PFV, **args).positions
+    )
+    assert c.refusal(replace(solver_kb), edited, full, PFV) == "another knowledge base"
+    fewer = Tracks(tracks.points[:, 1:], tracks.joint_names[1:], tracks.fps, tracks.image_size)
+    assert c.refusal(solver_kb, fewer, full, PFV).startswith("other tracks")
+    assert c.refusal(solver_kb, edited, full, PFV) == ""
+
+
+def test_an_interrupted_re_solve_breaks_its_cache(solver_kb, walk, cache, monkeypatch):
+    _, _, edited = walk
+    full, c = cache
+
+    def cancelled(*args, **kwargs):
+        raise KeyboardInterrupt("cancelled")
+
+    monkeypatch.setattr(type(c.history), "update", cancelled)
+    with pytest.raises(KeyboardInterrupt, match="cancelled"):
+        resolve_window(solver_kb, edited, full, FRAME, PFV, window=WINDOW, cache=c)
+    assert c.broken and not c.knows(full)
+    assert c.refusal(solver_kb, edited, full, PFV) == "a re-solve from it was interrupted"
+
+
+def test_a_clip_too_long_for_a_cache_is_solved_without_one(solver_kb, walk, monkeypatch):
+    tracks, old, _ = walk
+    monkeypatch.setattr(resolve_cache, "CACHE_BYTES", 1000)
+    full, c = solve_with_cache(solver_kb, tracks, PFV)
+    assert c is None
+    np.testing.assert_array_equal(full.positions, old.positions)
