@@ -130,7 +130,7 @@ def speed(kb, tracks, config, frame: int, window: int, repeats: int) -> None:
     print(
         f"new re-solve: {1000 * new_wall:.0f} ms wall, {1000 * new_cpu:.0f} ms CPU (retrieval "
         f"{1000 * new.seconds['retrieval']:.0f}, fit {1000 * new.seconds['solve']:.0f} ms wall "
-        f"in the last run); frames queried again {list(last['requeried'])}, refitted {s0}-{s1 - 1}"
+        f"in the last run); frames queried again {last['requeried'].tolist()}, refitted {s0}-{s1 - 1}"
     )
     print(
         f"ratio new / old: {new_wall / old_wall:.2f} wall, {new_cpu / old_cpu:.2f} CPU; "

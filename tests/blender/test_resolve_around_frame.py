@@ -125,3 +125,79 @@ def test_a_clip_without_its_result_cannot_run(tmp_path, empty_scene):
     assert not bpy.ops.pose_from_video.resolve_around_frame.poll()
     with pytest.raises(RuntimeError, match="Reconstruct Motion first"):
         resolve_around()
+
+
+def last_cache():
+    """The cache Reconstruct Motion kept for the result (core.solve.resolve_cache)."""
+    from pose_from_video.video import reconstruct as module
+
+    return module._CACHES[-1]
+
+
+def test_the_re_solve_reads_the_solves_cache(solved, capfd):
+    """Reconstruct keeps the solve's cache; the re-solve queries only the moved frame again and
+    says so. The cache is of the numbers stored on the armature, so after an undo it knows the
+    result again and re-solves it to the same numbers."""
+    import bpy
+
+    from pose_from_video import armature
+
+    _, obj = solved
+    name = obj.name
+    cache = last_cache()
+    assert cache.knows(armature.result_from_armature(obj))  # the stored arrays, bit for bit
+    bpy.ops.ed.undo_push(message="before re-solve")
+    assert resolve_around() == {"FINISHED"}
+    assert cache.last["used"] and cache.last["requeried"].tolist() == [FRAME]
+    out = capfd.readouterr()
+    assert "re-solved in" in out.out + out.err and "(from the solve's cache)" in out.out + out.err
+    first = armature.result_from_armature(bpy.data.objects[name])
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    obj = bpy.data.objects[name]
+    assert cache.knows(armature.result_from_armature(obj))
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    assert resolve_around() == {"FINISHED"}
+    assert cache.last["used"]
+    again = armature.result_from_armature(bpy.data.objects[name])
+    np.testing.assert_array_equal(again.positions, first.positions)
+
+
+def test_a_result_the_cache_did_not_make_is_re_solved_without_it(solved, capfd):
+    """A stored result changed by hand (here one number of its root path) is not the cache's:
+    the window is solved again without it, and the outside frames stay as they were."""
+    from pose_from_video import armature
+    from pose_from_video.video import reconstruct
+
+    _, obj = solved
+    stored = armature.result_from_armature(obj)
+    arrays = obj[armature.ARRAYS_KEY]
+    path = np.array(arrays["root_trajectory"])
+    path[0] += 1e-6
+    arrays["root_trajectory"] = path
+    changed = armature.result_from_armature(obj)
+    assert not last_cache().knows(changed) and reconstruct.cache_for(changed) is None
+    assert resolve_around() == {"FINISHED"}
+    out = capfd.readouterr()
+    assert "re-solved in" in out.out + out.err and "cache" not in out.out + out.err
+    new = armature.result_from_armature(obj)
+    outside = np.r_[0 : FRAME - WINDOW // 2, FRAME + WINDOW // 2 : N_FRAMES]
+    np.testing.assert_array_equal(new.positions[outside], changed.positions[outside])
+    assert not np.array_equal(new.positions, stored.positions)
+
+
+def test_a_marker_moved_after_a_re_solve_is_queried_again(solved):
+    """After one re-solve a marker moved on another frame: the next re-solve reads it (the
+    cache compares the clip's tracks frame by frame), not the tracks of the first."""
+    import bpy
+
+    clip, _ = solved
+    assert resolve_around() == {"FINISHED"}
+    other = FRAME - 3  # scene frame FRAME - 2
+    marker = clip.tracking.tracks["left_ankle"].markers.find_frame(other + 1)
+    marker.co = (marker.co[0] - 0.05, marker.co[1] + 0.03)
+    bpy.context.scene.frame_set(FRAME + 1)
+    assert resolve_around() == {"FINISHED"}
+    cache = last_cache()
+    assert cache.last["used"] and cache.last["requeried"].tolist() == [other]
+    assert cache.last["refit"][0] <= other
