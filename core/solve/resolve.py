@@ -1,15 +1,25 @@
 """Re-solve around a frame (issue 14): after a marker is moved on one frame, only a window of
 frames around it is solved again and merged into the existing result.
 
-:func:`resolve_window` runs the video solve's own machinery (``windows.retrieve_windows``, the
-frame-by-frame fit of ``video``) on the frames of the window. It is seeded from the existing
-result: the camera is the result's (per frame, as refined by its solve), the two frames before
-the window start the smoothness terms, and the frames after it close the gaps bridged inside
-it. The retrieval reads ``config.window`` frames more on each side, so the OLNG sees the same
-runs of neighbours at the window's edges as the whole-clip solve. The new motion is cross-faded
-into the old one over ``blend`` frames at each edge inside the window (rotations by quaternion
-slerp, positions by forward kinematics of the blended rotations, the root path by the blended
-camera), so nothing jumps. Frames outside the window are the old result's, bit for bit.
+Without a cache, :func:`resolve_window` runs the video solve's own machinery
+(``windows.retrieve_windows``, the frame-by-frame fit of ``video``) on the frames of the window.
+It is seeded from the existing result: the camera is the result's (per frame, as refined by its
+solve), the two frames before the window start the smoothness terms, and the frames after it
+close the gaps bridged inside it. The retrieval reads ``config.window`` frames more on each side,
+so the OLNG sees the same runs of neighbours at the window's edges as the whole-clip solve.
+
+With the cache of the clip's solve (``resolve_cache.solve_with_cache``) it does only what the
+edit reaches, as the whole-clip solve would: the frames whose tracks changed are queried again,
+the OLNG runs again as far as they reach (the same selection as a whole-clip retrieval), and the
+window's frames are fitted again from the first one whose inputs changed (tracks or neighbours)
+to ``blend`` frames after the last, from the full solve's camera estimate and the two frames
+before; the frames before keep their fit, bit for bit. About 3x faster for a 60-frame window
+(benchmarks/VIDEO_RESULTS.md, issue 14).
+
+Either way the new motion is cross-faded into the old one over ``blend`` frames at each edge
+inside the window, and at the cached span's own end (rotations by quaternion slerp, positions by
+forward kinematics of the blended rotations, the root path by the blended camera), so nothing
+jumps. Frames outside the window are the old result's, bit for bit.
 """
 
 import time
