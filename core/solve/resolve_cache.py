@@ -26,6 +26,7 @@ in at the window's inner edges); every other frame is the old result's, bit for 
 """
 
 import hashlib
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 
@@ -106,7 +107,8 @@ class ResolveCache:
     the cache was used (else why not), the frames queried again, selected again and refitted."""
 
     def __init__(self, kb: KnowledgeBase, tracks: Tracks, config: SolverConfig, k: int) -> None:
-        self.kb, self.config, self.k = kb, config, k
+        self._kb = weakref.ref(kb)  # the cache does not keep a knowledge base alive
+        self.config, self.k = config, k
         self.usable = tuple(check_tracks(kb, tracks))
         self.clip_key = _clip_key(tracks)
         settings = GraphSettings(
@@ -120,6 +122,11 @@ class ResolveCache:
         self.last: dict = {}
         self.selection_keys = np.zeros((tracks.n_frames, 16), dtype=np.uint8)
         self._fit: FitState | None = None
+
+    @property
+    def kb(self) -> KnowledgeBase | None:
+        """The knowledge base of the solve (None once it is gone)."""
+        return self._kb()
 
     # -- recording the full solve (video.solve_motion's ``keep``) ------------------------------
 
