@@ -99,9 +99,7 @@ def speed(kb, tracks, config, frame: int, window: int, repeats: int) -> None:
     m = tracks.n_frames
     edited = moved(tracks, frame, MOVE)
     full, full_wall, full_cpu = timed(lambda i: solve_motion(kb, tracks, config), repeats)
-    (_, cache), keep_wall, keep_cpu = timed(
-        lambda i: solve_with_cache(kb, tracks, config), repeats
-    )
+    (_, cache), keep_wall, keep_cpu = timed(lambda i: solve_with_cache(kb, tracks, config), repeats)
     caches = [solve_with_cache(kb, tracks, config) for _ in range(repeats + 1)]
     print(f"load average before the re-solves: {load_average()}")
     redo = lambda i: resolve_window(kb, edited, full, frame, config, window=window)  # noqa: E731
@@ -130,7 +128,8 @@ def speed(kb, tracks, config, frame: int, window: int, repeats: int) -> None:
     print(
         f"new re-solve: {1000 * new_wall:.0f} ms wall, {1000 * new_cpu:.0f} ms CPU (retrieval "
         f"{1000 * new.seconds['retrieval']:.0f}, fit {1000 * new.seconds['solve']:.0f} ms wall "
-        f"in the last run); frames queried again {last['requeried'].tolist()}, refitted {s0}-{s1 - 1}"
+        f"in the last run); frames queried again {last['requeried'].tolist()}, refitted "
+        f"{s0}-{s1 - 1}"
     )
     print(
         f"ratio new / old: {new_wall / old_wall:.2f} wall, {new_cpu / old_cpu:.2f} CPU; "
