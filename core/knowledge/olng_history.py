@@ -85,6 +85,7 @@ class OLNGHistory:
         self.links = {p: np.full((m, k), -1, dtype=np.int32) for p in passes}
         kh = min(settings.k_hat, k)
         self.ran: dict[str, np.ndarray] = {}
+        self._graphs: dict[str, OnlineLazyNeighbourhoodGraph] = {}
         self.selection = Selection(
             np.full((m, kh), -1, dtype=np.int64),
             np.full((m, kh), -1, dtype=np.int64),
@@ -188,7 +189,9 @@ class OLNGHistory:
         at = np.empty(m, dtype=np.int64)
         at[order] = np.arange(m)  # frame -> its place in this pass
         places = np.sort(at[changed])
-        graph = self.settings.graph(kb, reverse=name == "backward")
+        if name not in self._graphs:  # its tables are the knowledge base's: built once
+            self._graphs[name] = self.settings.graph(kb, reverse=name == "backward")
+        graph = self._graphs[name]
         run = np.zeros(m, dtype=bool)
         u, same = self._start(graph, order, int(places[0])), 0
         while u < m:
