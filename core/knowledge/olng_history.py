@@ -133,7 +133,8 @@ class OLNGHistory:
 
     def update(self, kb: KnowledgeBase, frames: np.ndarray, answers) -> np.ndarray:
         """Take new kNN ``answers`` (poses, cameras, distances (n, K), valid (n,)) of ``frames``
-        (n,) ascending, run the graph again where they reach and select again there.
+        (n,) ascending, run the graph again where they reach and select again there. ``kb``:
+        the knowledge base the history was recorded on.
 
         Returns
         -------
