@@ -13,7 +13,7 @@ edit reaches, as the whole-clip solve would: the frames whose tracks changed are
 the OLNG runs again as far as they reach (the same selection as a whole-clip retrieval), and the
 window's frames are fitted again from the first one whose inputs changed (tracks or neighbours)
 to ``blend`` frames after the last, from the full solve's camera estimate and the two frames
-before; the frames before keep their fit, bit for bit. About 3x faster for a 60-frame window
+before; the frames before keep their fit, bit for bit. A 60-frame window costs 0.37 of the CPU time
 (benchmarks/VIDEO_RESULTS.md, issue 14).
 
 Either way the new motion is cross-faded into the old one over ``blend`` frames at each edge
