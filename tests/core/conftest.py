@@ -80,3 +80,26 @@ def dog_small_kb():
         pytest.skip(f"MANN dog data not found at {MANN}")
     clips = [read_quadruped(MANN / f"{name}.bvh") for name in DOG_KB_CLIPS]
     return build_quadruped_kb(clips, QuadrupedKBSettings(az_step=20.0, el_step=20.0, el_max=60.0))
+
+
+def walk_image_kb(features: tuple[str, ...]) -> KnowledgeBase:
+    """DeepMimic + CMU Daz without 02_01 at 15 fps on a 30 x 15 degree grid, with ``features``:
+    the image tests' knowledge base (skipped without the MoCap data)."""
+    if not (DATA / "deepmimic").is_dir() or not HELD_OUT.is_file():
+        pytest.skip(f"MoCap data not found under {DATA}")
+    clips, _ = load_library(
+        [DATA / "deepmimic", DATA / "cmu_bvh" / "daz"], fps=15.0, exclude=["cmu_02_01"]
+    )
+    return build_knowledge_base(
+        clips, KBSettings(fps=15.0, az_step=30, el_step=15, features=features)
+    )
+
+
+def f14_image(pose: np.ndarray, az: float, el: float, scale: float = 300.0) -> np.ndarray:
+    """(14, 2) the F14 joints of a normalised pose (19, 3) seen by camera (az, el), image (right,
+    up) pixels around (640, 360)."""
+    from core.body.projection import camera_axes
+    from core.knowledge.features import load_feature_sets
+
+    idx = [CANONICAL_JOINTS.index(j) for j in load_feature_sets()["F14"]]
+    return scale * pose[idx] @ camera_axes(az, el).T + np.array([640.0, 360.0])

@@ -3,28 +3,24 @@ limb is found and left out, clean input keeps every joint, two displaced limbs a
 together, the robust preset runs it, and a knowledge base without the sets is one clear error."""
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from core.body.canonical import CANONICAL_JOINTS
-from core.body.projection import camera_axes
 from core.errors import InputError
 from core.evaluation.corruption import body_height, corrupt_limbs
 from core.evaluation.metrics import rec_err
 from core.evaluation.video import normalised_truth
-from core.ingest.mocap import load_clip, load_library
+from core.ingest.mocap import load_clip
 from core.knowledge.features import load_feature_sets
-from core.knowledge.knowledge_base import KBSettings, build_knowledge_base
 from core.solve.config import load_robust_image_config
 from core.solve.image import solve_image
 from core.solve.lift import LiftSettings
 from core.solve.limb_outliers import LIMBS, limb_gains, solve_image_limbs
 from core.solve.robust_image import solve_image_robust
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-HELD_OUT = DATA / "cmu_bvh" / "daz" / "02_01.bvh"
+from .conftest import HELD_OUT, f14_image, walk_image_kb
+
 F14 = load_feature_sets()["F14"]
 SETS = (
     "F14",
@@ -41,12 +37,7 @@ SETS = (
 @pytest.fixture(scope="module")
 def limbs_kb():
     """DeepMimic + CMU Daz without 02_01 at 15 fps, F14 and the sets without limbs."""
-    if not (DATA / "deepmimic").is_dir() or not HELD_OUT.is_file():
-        pytest.skip(f"MoCap data not found under {DATA}")
-    clips, _ = load_library(
-        [DATA / "deepmimic", DATA / "cmu_bvh" / "daz"], fps=15.0, exclude=["cmu_02_01"]
-    )
-    return build_knowledge_base(clips, KBSettings(fps=15.0, az_step=30, el_step=15, features=SETS))
+    return walk_image_kb(SETS)
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +46,7 @@ def walk(limbs_kb) -> np.ndarray:
 
 
 def _image(pose, az, el, scale=300.0):
-    idx = [CANONICAL_JOINTS.index(j) for j in F14]
-    return scale * pose[idx] @ camera_axes(az, el).T + np.array([640.0, 360.0])
+    return f14_image(pose, az, el, scale)
 
 
 FRAMES = (5, 15, 25, 35)

@@ -2,20 +2,19 @@
 inference, recovery from a wrong limb, clicks mixed with detections, bad input."""
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from core.body.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
+from core.body.canonical import CANONICAL_PARENTS
 from core.body.projection import camera_axes
 from core.errors import InputError
 from core.evaluation.corruption import LIMBS, body_height, corrupt_limbs
 from core.evaluation.metrics import rec_err
 from core.evaluation.video import normalised_truth
-from core.ingest.mocap import load_clip, load_library
+from core.ingest.mocap import load_clip
 from core.knowledge.features import load_feature_sets
-from core.knowledge.knowledge_base import KBSettings, KnowledgeBase, build_knowledge_base
+from core.knowledge.knowledge_base import KnowledgeBase
 from core.solve.config import load_robust_image_config
 from core.solve.image import solve_image
 from core.solve.robust_energies import (
@@ -26,8 +25,8 @@ from core.solve.robust_energies import (
 )
 from core.solve.robust_image import refine_detection, set_score, solve_image_robust, unaries
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-HELD_OUT = DATA / "cmu_bvh" / "daz" / "02_01.bvh"
+from .conftest import HELD_OUT, f14_image, walk_image_kb
+
 F14 = load_feature_sets()["F14"]
 PARENTS = np.array(CANONICAL_PARENTS)
 
@@ -134,13 +133,8 @@ def test_a_set_with_the_corrupted_limb_gets_low_score_and_the_limb_is_refined():
 @pytest.fixture(scope="module")
 def robust_kb() -> KnowledgeBase:
     """DeepMimic + CMU Daz without 02_01 at 15 fps, F14 and the 14-joint ch. 7 sets."""
-    if not (DATA / "deepmimic").is_dir() or not HELD_OUT.is_file():
-        pytest.skip(f"MoCap data not found under {DATA}")
-    clips, _ = load_library(
-        [DATA / "deepmimic", DATA / "cmu_bvh" / "daz"], fps=15.0, exclude=["cmu_02_01"]
-    )
     sets = ("F5", "F7", "F9", "F11", "F14", "upper14", "lower14", "left14", "right14")
-    return build_knowledge_base(clips, KBSettings(fps=15.0, az_step=30, el_step=15, features=sets))
+    return walk_image_kb(sets)
 
 
 @pytest.fixture(scope="module")
@@ -149,8 +143,7 @@ def walk(robust_kb) -> np.ndarray:
 
 
 def _image(pose, az, el, scale=300.0):
-    idx = [CANONICAL_JOINTS.index(j) for j in F14]
-    return scale * pose[idx] @ camera_axes(az, el).T + np.array([640.0, 360.0])
+    return f14_image(pose, az, el, scale)
 
 
 # the seed's ch. 7.4 (method "sets"); the preset's "limbs" is tests/core/test_limb_outliers.py
