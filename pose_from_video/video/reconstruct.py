@@ -35,7 +35,7 @@ from ...core.solve.video import solve_motion
 from .. import armature, preferences
 from ..jobs import JobOperator, Progress, scaled
 from . import bridge, kb, marker_sets, properties
-from .markers import clip_from_context
+from .markers import clip_from_context, poll_clip
 from .quadruped_reconstruct import quadruped_request
 
 CACHES_KEPT = 2
@@ -220,9 +220,8 @@ class POSE_FROM_VIDEO_OT_reconstruct(_SolveOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        clip = clip_from_context(context)
+        clip = poll_clip(cls, context)
         if clip is None:
-            cls.poll_message_set("Open a Movie Clip in the Clip Editor (or set the scene's clip)")
             return False
         if not bridge.joint_tracks(clip):
             cls.poll_message_set("Add tracks named with canonical joint names (e.g. head)")
@@ -338,9 +337,8 @@ class POSE_FROM_VIDEO_OT_resolve_around_frame(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        clip = clip_from_context(context)
+        clip = poll_clip(cls, context)
         if clip is None:
-            cls.poll_message_set("Open a Movie Clip in the Clip Editor (or set the scene's clip)")
             return False
         if bridge.result_for_clip(context.scene, clip, context.active_object) is None:
             cls.poll_message_set("Reconstruct Motion first: the clip has no result armature")

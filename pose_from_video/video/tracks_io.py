@@ -14,14 +14,11 @@ from ...core.formats.openpose import read_openpose
 from ...core.formats.tracks import Tracks, write_tracks
 from .. import armature
 from . import bridge
-from .markers import clip_from_context
+from .markers import clip_from_context, poll_clip
 
 
 def _poll_clip(cls, context) -> bool:
-    if clip_from_context(context) is None:
-        cls.poll_message_set("Open a Movie Clip in the Clip Editor (or set the scene's clip)")
-        return False
-    return True
+    return poll_clip(cls, context) is not None
 
 
 def _write_into_clip(
