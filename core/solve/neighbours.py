@@ -233,7 +233,7 @@ def retrieve(
         *(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Neighbours))
     )
     kh = min(config.k_hat, k)
-    nb = motion_reranked(kb, tracks, config, nb, k)
+    nb = motion_reranked(kb, points, tracks.joint_names, config, nb, k)
     if not config.use_olng:
         return unweighted_neighbours(nb, kh, config)
     sel = select_neighbours(
@@ -247,24 +247,32 @@ def retrieve(
     return WeightedNeighbours(sel.poses, sel.cameras, sel.weights**config.weight_power, sel.valid)
 
 
+def motion_rows(config: SolverConfig, k: int) -> int:
+    """Rows per frame after the motion-window rerank of a kNN answer of ``k`` rows: the best
+    k_hat without the OLNG, the best ``motion_pool`` (at least k_hat) for it; ``k`` when the
+    window is off."""
+    if config.motion_window <= 0:
+        return k
+    return min(config.k_hat if not config.use_olng else max(config.motion_pool, config.k_hat), k)
+
+
 def motion_reranked(
-    kb: KnowledgeBase, tracks: Tracks, config: SolverConfig, nb: Neighbours, k: int, start: int = 0
+    kb: KnowledgeBase,
+    points: np.ndarray,
+    joint_names: tuple[str, ...],
+    config: SolverConfig,
+    nb: Neighbours,
+    k: int,
+    start: int = 0,
 ) -> Neighbours:
-    """``nb`` (frames ``start`` ... of ``tracks``, K = k rows) reranked by the motion window
-    (``knowledge.motion_window``) when ``config.motion_window`` > 0, else ``nb`` itself: the
-    best k_hat rows without the OLNG, the best ``motion_pool`` for it."""
+    """``nb`` (frames ``start`` ... of the clip's ``points`` (M, n, 2), image (right, up), K = k
+    rows) reranked by the motion window (``knowledge.motion_window``) to ``motion_rows`` rows
+    when ``config.motion_window`` > 0, else ``nb`` itself."""
     if config.motion_window <= 0:
         return nb
-    keep = min(config.k_hat if not config.use_olng else max(config.motion_pool, config.k_hat), k)
+    keep = motion_rows(config, k)
     return motion_rerank(
-        kb,
-        tracks.image_up(),
-        tracks.joint_names,
-        nb,
-        keep,
-        config.motion_window,
-        config.motion_step,
-        start=start,
+        kb, points, joint_names, nb, keep, config.motion_window, config.motion_step, start=start
     )
 
 

@@ -39,7 +39,7 @@ from ..knowledge.olng_history import GraphSettings, OLNGHistory, RawAnswers
 from ..knowledge.retrieval import query_tracks
 from .camera import VideoCamera
 from .config import SolverConfig, load_solver_config
-from .neighbours import check_tracks, retriever_for
+from .neighbours import check_tracks, motion_rows, retriever_for
 from .result import SolveResult
 from .video import FrameFit, solve_motion
 from .windows import window_frames
@@ -115,10 +115,8 @@ class ResolveCache:
         settings = GraphSettings(
             config.use_olng, config.window, min(config.k_hat, k), two_way=config.two_way
         )
-        motion = config.motion_window > 0
-        graph_k = min(max(config.motion_pool, config.k_hat), k) if motion else k
-        self.history = OLNGHistory(tracks.n_frames, graph_k, settings)
-        if motion:  # the graph takes reranked answers: keep the kNN's too
+        self.history = OLNGHistory(tracks.n_frames, motion_rows(config, k), settings)
+        if config.motion_window > 0:  # the graph takes reranked answers: keep the kNN's too
             self.history.raw = RawAnswers(tracks.n_frames, k)
         self.points = np.array(tracks.points)  # the tracks the history's kNN answers are of
         self.camera_estimate: np.ndarray | None = None
@@ -304,11 +302,11 @@ def rerank_changed(
         near[max(0, t - w) : min(m, t + w + 1)] = True
     out = np.flatnonzero(near)
     runs = np.split(out, np.flatnonzero(np.diff(out) > 1) + 1)
-    keep = history.poses.shape[1]
+    keep, points = history.poses.shape[1], tracks.image_up()
     parts = [
         motion_rerank(
             kb,
-            tracks.image_up(),
+            points,
             tracks.joint_names,
             raw.get(int(r[0]), int(r[-1]) + 1, kb.n_cameras),
             keep,

@@ -173,7 +173,7 @@ def retrieve_windows(
         nb = query_tracks(retrievers, points[a:b], tracks.joint_names, k)
         if record is not None and record.raw is not None:  # the kNN answer before the rerank
             record.raw.put(a, nb)
-        return motion_reranked(kb, tracks, config, nb, k, start=a)
+        return motion_reranked(kb, points, tracks.joint_names, config, nb, k, start=a)
 
     if not config.use_olng:
         for a in range(0, m, wf):
