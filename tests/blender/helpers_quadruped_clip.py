@@ -12,18 +12,12 @@ import numpy as np
 import pytest
 
 from pose_from_video.paths import shared_data_dir
+from tests.dog_clips import DOG_KB_CLIPS
 
 MANN = shared_data_dir() / "quadruped" / "mann_dog_bvh"
 needs_mann = pytest.mark.skipif(not MANN.is_dir(), reason=f"MANN dog data not found at {MANN}")
-# The knowledge base of tests/core/test_quadruped_solve.py: six clips, 2,194 poses at 30 fps.
-KB_CLIPS = (
-    "D1_008_KAN01_001",
-    "D1_009_KAN01_002",
-    "D1_ex01_KAN01_001",
-    "D1_010_KAN01_003",
-    "D1_010_KAN01_004",
-    "D1_045_KAN01_001",
-)
+# The knowledge base of tests/core/test_quadruped_solve.py (tests/dog_clips.py).
+KB_CLIPS = DOG_KB_CLIPS
 HELD_OUT = "D1_007_KAN01_001"  # dog_walk00, not in the knowledge base
 FIRST, N_FRAMES = 60, 24
 IMAGE_SIZE = (320, 180)

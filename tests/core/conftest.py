@@ -13,6 +13,7 @@ from core.evaluation.video import normalised_truth
 from core.formats.tracks import Tracks
 from core.ingest.mocap import load_clip, load_library
 from core.knowledge.knowledge_base import KBSettings, KnowledgeBase, build_knowledge_base
+from tests.dog_clips import DOG_KB_CLIPS
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 HELD_OUT = DATA / "cmu_bvh" / "daz" / "02_01.bvh"
@@ -59,14 +60,6 @@ def held_out(solver_kb: KnowledgeBase) -> HeldOutClip:
 
 
 MANN = DATA / "quadruped" / "mann_dog_bvh"
-DOG_KB_CLIPS = (
-    "D1_008_KAN01_001",
-    "D1_009_KAN01_002",
-    "D1_ex01_KAN01_001",
-    "D1_010_KAN01_003",
-    "D1_010_KAN01_004",
-    "D1_045_KAN01_001",
-)
 
 
 @pytest.fixture(scope="session")
