@@ -232,7 +232,7 @@ def position_jacobian(
     -------
     (n_joints, 3, P) d positions / d parameters.
     """
-    anc = _ancestors(np.asarray(parents, dtype=np.int64).tobytes())
+    anc = ancestor_matrix(parents)
     n, _, n_par = body_rates.shape
     # cross(w, p_a) = px_a @ w with px_a[i, j] = eps_ijk p_a[k]
     px = (positions @ _LEVI_CIVITA).reshape(n, 3, 3)
@@ -251,6 +251,12 @@ def _levi_civita_map() -> np.ndarray:
 
 
 _LEVI_CIVITA = _levi_civita_map()
+
+
+def ancestor_matrix(parents) -> np.ndarray:
+    """(J, J) matrix with [j, a] = 1 where a is a strict ancestor of j, for (J,) parent
+    indices (parents first, -1 for the root); cached per skeleton, so do not write to it."""
+    return _ancestors(np.asarray(parents, dtype=np.int64).tobytes())
 
 
 @functools.lru_cache(maxsize=16)

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..body import quaternion as quat
 from ..body.projection import camera_axes
-from ..body.skeleton import _ancestors, forward_kinematics_matrices, position_jacobian
+from ..body.skeleton import ancestor_matrix, forward_kinematics_matrices, position_jacobian
 from ..errors import InputError
 
 BONE_GROUPS: tuple[tuple[str, ...], ...] = (
@@ -178,7 +178,7 @@ def lift_pose(
     if on.sum() < 2 or radius < 1e-9:
         raise InputError("expected at least two distinct weighted 2D joints to lift onto")
     parents = np.asarray(parents, dtype=np.int64)
-    anc = _ancestors(parents.tobytes())
+    anc = ancestor_matrix(parents)
     off = np.array(offsets, dtype=np.float64)
     off[0] = 0.0
     problem = _Lift(

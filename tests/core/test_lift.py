@@ -10,7 +10,7 @@ import pytest
 from core.body import quaternion as quat
 from core.body.canonical import CANONICAL_JOINTS
 from core.body.projection import camera_axes
-from core.body.skeleton import _ancestors
+from core.body.skeleton import ancestor_matrix
 from core.errors import InputError
 from core.ingest.mocap import load_clip
 from core.solve.lift import BONE_GROUPS, LiftSettings, _Lift, _rotvec_quat, group_matrix, lift_pose
@@ -81,7 +81,7 @@ def test_the_steps_use_the_residuals_derivatives(walk):
         parents=parents,
         offsets=offsets,
         groups=group_matrix(CANONICAL_JOINTS),
-        subtree=_ancestors(parents.tobytes()) + np.eye(19),
+        subtree=ancestor_matrix(parents) + np.eye(19),
         axes=camera_axes(0.0, 25.0),
         points=pts,
         feature_idx=IDX,
