@@ -212,6 +212,18 @@ def load_array(folder: Path, name: str, kind: str, shape: tuple, mmap: bool) -> 
         raise InputError(f"{path}: expected a readable .npy array file, got {e}") from None
 
 
+def load_headings(folder: Path, n_poses: int, mmap: bool) -> np.ndarray | None:
+    """``folder/headings.npy``, (n_poses,) radians within [-pi, pi], or None if the knowledge
+    base was saved without it (before headings were kept)."""
+    if not (folder / "headings.npy").exists():
+        return None
+    headings = load_array(folder, "headings", "f", (n_poses,), mmap)
+    checks.finite_array(
+        np.asarray(headings), f"{folder / 'headings.npy'}", math.pi + 1e-3, "radians"
+    )
+    return headings
+
+
 def check_small_arrays(folder: Path, arrays: dict, clips: list) -> None:
     """The values of the small arrays: finite offsets and cameras in range, and the clip and
     frame of every pose numbering meta.json's clips in order."""

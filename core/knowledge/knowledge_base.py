@@ -80,6 +80,9 @@ class KnowledgeBase:
     clip_of_pose, frame_of_pose: (N,) int32.
     cameras: (C, 2) azimuth, elevation in degrees.
     features: name -> (N*C, 2 * len(feature_joints[name])) float32.
+    headings: (N,) float32 radians in (-pi, pi], the heading (twist about Z) each pose had in
+        its clip before it was removed; None for a knowledge base saved without them. The
+        motion windows turn a clip's other frames by their heading change.
     """
 
     joint_names: tuple[str, ...]
@@ -96,6 +99,7 @@ class KnowledgeBase:
     normalisation: str
     settings: KBSettings
     meta: dict = field(default_factory=dict)
+    headings: np.ndarray | None = None
 
     @property
     def n_poses(self) -> int:
@@ -164,10 +168,17 @@ def average_offsets(clips: list[CanonicalClip]) -> np.ndarray:
 def normalise_rotations(local_rotations: np.ndarray) -> np.ndarray:
     """Remove the root's heading (twist about Z) from local rotations (n, 19, 4)."""
     q = np.array(local_rotations, dtype=np.float64)
-    yaw = quat.yaw_about_z(q[:, 0])
+    yaw = root_headings(q)
     unyaw = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), -yaw)
     q[:, 0] = quat.multiply(unyaw, q[:, 0])
     return q
+
+
+def root_headings(local_rotations: np.ndarray) -> np.ndarray:
+    """(n,) radians in (-pi, pi]: the root's heading (twist about Z) of local rotations
+    (n, 19, 4), what ``normalise_rotations`` removes."""
+    yaw = quat.yaw_about_z(np.asarray(local_rotations, dtype=np.float64)[:, 0])
+    return np.pi - np.mod(np.pi - yaw, 2.0 * np.pi)
 
 
 def mirror_rotations(local_rotations: np.ndarray) -> np.ndarray:
@@ -251,7 +262,9 @@ def build_knowledge_base(
     if unknown:
         raise InputError(f"expected feature sets of {sorted(feature_sets)}, got {unknown}")
     offsets = average_offsets(clips)
-    rotations, clip_rows, clip_of, frame_of = _normalised_clips(clips, settings.mirror, progress)
+    rotations, headings, clip_rows, clip_of, frame_of = _normalised_clips(
+        clips, settings.mirror, progress
+    )
     positions = normalised_positions(rotations, offsets)
     cameras = camera_grid(settings.az_step, settings.el_step, settings.el_max)
     joints = {name: tuple(feature_sets[name]) for name in settings.features}
@@ -275,6 +288,7 @@ def build_knowledge_base(
         features=features,
         normalisation=settings.normalisation,
         settings=settings,
+        headings=headings.astype(np.float32),
     )
 
 
@@ -284,18 +298,22 @@ def _normalised_clips(clips: list[CanonicalClip], mirror: bool, progress=None):
     Returns
     -------
     rotations : (N, 19, 4) float64, the clips' poses in order.
+    headings : (N,) float64 radians, the heading each pose had (negated in a mirror image).
     clips : one dict per clip (and mirrored clip): name, clip_id, subject, label, family, path,
         mirrored, first_pose, n_frames, source_index.
     clip_of_pose, frame_of_pose : (N,) int32.
     """
-    rot_parts, clip_rows, clip_of, frame_of = [], [], [], []
+    rot_parts, yaw_parts, clip_rows, clip_of, frame_of = [], [], [], [], []
     first = 0
     variants = [False, True] if mirror else [False]
     for ci, clip in enumerate(clips):
-        base = normalise_rotations(clip.local_rotations())
+        local = clip.local_rotations()
+        base, yaw = normalise_rotations(local), root_headings(local)
         for mirrored in variants:
             rot = mirror_rotations(base) if mirrored else base
             rot_parts.append(rot)
+            # the mirror across X = 0 turns the other way: (w, x, y, z) -> (w, x, -y, -z)
+            yaw_parts.append(-yaw if mirrored else yaw)
             n = rot.shape[0]
             clip_of.append(np.full(n, len(clip_rows), dtype=np.int32))
             frame_of.append(np.arange(n, dtype=np.int32))
@@ -317,7 +335,13 @@ def _normalised_clips(clips: list[CanonicalClip], mirror: bool, progress=None):
             first += n
         if progress:
             progress(0.3 * (ci + 1) / len(clips), f"normalised {clip.name}")
-    return np.concatenate(rot_parts), clip_rows, np.concatenate(clip_of), np.concatenate(frame_of)
+    return (
+        np.concatenate(rot_parts),
+        np.concatenate(yaw_parts),
+        clip_rows,
+        np.concatenate(clip_of),
+        np.concatenate(frame_of),
+    )
 
 
 _ARRAYS = ("offsets", "positions", "rotations", "clip_of_pose", "frame_of_pose", "cameras")
@@ -333,6 +357,8 @@ def save_knowledge_base(kb: KnowledgeBase, folder: Path, inputs_digest: str = ""
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(getattr(kb, name)))
         for name, arr in kb.features.items():
             np.save(tmp / f"features_{name}.npy", np.ascontiguousarray(arr))
+        if kb.headings is not None:
+            np.save(tmp / "headings.npy", np.ascontiguousarray(kb.headings, dtype=np.float32))
         meta = {
             "format": FORMAT,
             "joint_names": list(kb.joint_names),
@@ -389,6 +415,7 @@ def load_knowledge_base(folder: Path, mmap: bool = True) -> KnowledgeBase:
         )
     kb_files.check_small_arrays(folder, arrays, meta["clips"])
     kb_files.check_pose_values(folder, n)
+    headings = kb_files.load_headings(folder, n, mmap)
     features = {
         name: load(folder, f"features_{name}", "f", (n * n_cameras, 2 * len(js)), mmap)
         for name, js in meta["feature_joints"].items()
@@ -419,6 +446,7 @@ def load_knowledge_base(folder: Path, mmap: bool = True) -> KnowledgeBase:
             "bytes_on_disk": size,
             "folder": str(folder),
         },
+        headings=headings,
     )
 
 

@@ -14,8 +14,12 @@ p + o projected by camera c against the tracks of frames t + o,
 
 where n centres each frame on its points' centroid (as the 2D features are) and scales the whole
 window by the root-mean-square spread of its frame t, so a figure that grows or shrinks in the
-image keeps that motion. The rows of smallest D are kept, best first, with D^(1/2) as their
-distance. With w = 0 this is the single-frame distance of the normalised 2D features.
+image keeps that motion. The knowledge base's poses are stored with their heading removed; where
+it keeps the headings (``KnowledgeBase.headings``), each clip frame p + o is first turned about
+the vertical by its heading change since frame p, so a turning clip's window turns as the
+figure in the video does (without them a window sees every frame facing one way).
+The rows of smallest D are kept, best first, with D^(1/2) as their distance. With w = 0 this is
+the single-frame distance of the normalised 2D features.
 
 The window looks ahead as well as back, so the solve that uses it is offline (the whole video is
 known, as for the two-way OLNG). A track frame t + o outside the clip, or without every point of
@@ -134,7 +138,10 @@ def motion_rerank(
         target = normalise_windows(pts[t + used][:, cols], ref).astype(np.float32)  # (J, n, 2)
         p, c = nb.poses[i], nb.cameras[i]
         clip_frames = np.clip(p[:, None] + used[None], first[p][:, None], last[p][:, None])
-        d = _window_distances(marks[name][clip_frames], axes[c], target, ref)
+        window = marks[name][clip_frames]
+        if kb.headings is not None:
+            window = _turned(window, kb.headings, clip_frames, p)
+        d = _window_distances(window, axes[c], target, ref)
         best = np.argpartition(d, keep - 1)[:keep] if keep < len(d) else np.arange(len(d))
         best = best[np.argsort(d[best], kind="stable")]
         rows[i], dist[i] = nb.rows[i, best], np.sqrt(d[best])
@@ -148,6 +155,19 @@ def motion_rerank(
         feature_set=nb.feature_set,
         valid=valid,
     )
+
+
+def _turned(
+    marks: np.ndarray, headings: np.ndarray, clip_frames: np.ndarray, poses: np.ndarray
+) -> np.ndarray:
+    """(P, J, n, 3) float32 the window's clip frames ``marks`` turned about Z by their heading
+    change since their row's pose: headings (N,) radians, clip_frames (P, J) and poses (P,)
+    pose indices."""
+    h = np.asarray(headings, dtype=np.float32)
+    turn = h[clip_frames] - h[poses][:, None]  # (P, J)
+    cos, sin = np.cos(turn)[..., None], np.sin(turn)[..., None]
+    x, y = marks[..., 0], marks[..., 1]
+    return np.stack([cos * x - sin * y, sin * x + cos * y, marks[..., 2]], axis=-1)
 
 
 def _window_distances(

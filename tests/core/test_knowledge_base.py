@@ -105,6 +105,45 @@ def test_translating_and_turning_a_clip_changes_nothing():
 
 
 @needs_data
+def test_the_headings_removed_are_kept_and_mirrored_ones_turn_the_other_way(tmp_path: Path):
+    clip = _clips()[0]
+    kb = build_knowledge_base([clip], replace(SMALL, mirror=True))
+    n = clip.n_frames
+    raw = quat.yaw_about_z(clip.local_rotations()[:, 0])
+    assert kb.headings.shape == (2 * n,) and kb.headings.dtype == np.float32
+    assert np.abs(kb.headings).max() <= np.pi + 1e-6
+    np.testing.assert_allclose(np.exp(1j * kb.headings[:n]), np.exp(1j * raw), atol=1e-5)
+    np.testing.assert_allclose(np.exp(1j * kb.headings[n:]), np.exp(-1j * raw), atol=1e-5)
+    # turning the clip's input by 37 degrees turns every kept heading by 37 degrees
+    turned = build_knowledge_base([_turned(clip, 37.0, (0.0, 0.0, 0.0))], SMALL)
+    step = np.angle(np.exp(1j * (turned.headings - kb.headings[:n])))
+    np.testing.assert_allclose(step, np.radians(37.0), atol=1e-4)
+    save_knowledge_base(kb, tmp_path / "kb")
+    np.testing.assert_array_equal(load_knowledge_base(tmp_path / "kb").headings, kb.headings)
+    # a knowledge base saved before headings were kept loads without them
+    (tmp_path / "kb" / "headings.npy").unlink()
+    assert load_knowledge_base(tmp_path / "kb").headings is None
+
+
+@needs_data
+def test_hostile_headings_are_named(tmp_path: Path):
+    kb = build_knowledge_base([_clips()[2]], SMALL)
+    save_knowledge_base(kb, tmp_path / "kb")
+    bad = np.array(kb.headings)
+    bad[3] = np.nan
+    np.save(tmp_path / "kb" / "headings.npy", bad)
+    with pytest.raises(
+        InputError, match=r"headings\.npy finite and within \+-3\.14.* at index \[3\]"
+    ):
+        load_knowledge_base(tmp_path / "kb")
+    np.save(tmp_path / "kb" / "headings.npy", bad[:-1])
+    with pytest.raises(
+        InputError, match=r"headings\.npy: expected an array of shape \(39\), got \(38,\)"
+    ):
+        load_knowledge_base(tmp_path / "kb")
+
+
+@needs_data
 def test_feature_rows_are_projections_of_kb_poses():
     kb = _kb()
     rng = np.random.default_rng(0)

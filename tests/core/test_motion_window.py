@@ -67,7 +67,9 @@ def _own_tracks(kb, clip: int, az: float, el: float) -> tuple[Tracks, np.ndarray
 
 
 def test_a_clip_in_the_knowledge_base_finds_its_own_rows_first(solver_kb):
-    kb = solver_kb
+    # the tracks are of the clip's stored poses, every frame facing one way: the figure's
+    # turns (the kept headings) are not in them
+    kb = replace(solver_kb, headings=None)
     clip = int(np.argmax([c["n_frames"] for c in kb.clips]))  # the longest clip
     cam = kb.n_cameras // 3
     az, el = (float(v) for v in kb.cameras[cam])
@@ -93,6 +95,41 @@ def test_a_clip_in_the_knowledge_base_finds_its_own_rows_first(solver_kb):
     moving = np.r_[10:30]  # frames whose window is whole
     assert (out.rows[moving, 0] != own_back[moving]).mean() > 0.5
     assert (out.distances[moving, 0] > 0).all()
+
+
+def test_a_turning_clip_finds_its_own_row_through_its_kept_headings(solver_kb):
+    """The tracks of a clip as it turns: each frame's stored (heading-free) pose turned by its
+    heading change. With the headings the clip's row scores 0 at the middle frame; without them
+    its window faces one way while the figure turns, and the row scores far from 0."""
+    kb = solver_kb
+    h = np.asarray(kb.headings, dtype=np.float64)
+    turn, clip, t0 = 0.0, 0, 0  # the clip frame turning most over frames -10 .. +10
+    for c in range(len(kb.clips)):
+        poses = kb.pose_rows(c)
+        if len(poses) < 21:
+            continue
+        steps = np.abs(np.angle(np.exp(1j * (h[poses[20:]] - h[poses[:-20]]))))
+        if steps.max() > turn:
+            turn, clip, t0 = float(steps.max()), c, int(np.argmax(steps)) + 10
+    assert turn > np.radians(30.0), np.degrees(turn)
+    poses = kb.pose_rows(clip)[t0 - 10 : t0 + 11]
+    a = h[poses] - h[poses[10]]
+    rz = np.zeros((21, 3, 3))
+    rz[:, 0, 0] = rz[:, 1, 1] = np.cos(a)
+    rz[:, 0, 1], rz[:, 1, 0], rz[:, 2, 2] = -np.sin(a), np.sin(a), 1.0
+    pos = np.einsum("fij,fnj->fni", rz, np.asarray(kb.positions[poses], dtype=np.float64))
+    cam = kb.n_cameras // 3
+    up = 200.0 * project(pos, kb.cameras[cam : cam + 1])[:, 0] + [320.0, 240.0]
+    cols = [CANONICAL_JOINTS.index(j) for j in F5]
+    px = np.stack([up[..., 0], 480.0 - up[..., 1]], axis=-1)[:, cols]
+    tracks = Tracks(points=px, joint_names=F5, fps=kb.settings.fps, image_size=(640, 480))
+    nb = query_tracks({"F5": retriever_for(kb, "F5")}, tracks.image_up(), F5, 256)
+    own = poses[10] * kb.n_cameras + cam
+    assert own in nb.rows[10]  # the single frame is its own exact row
+    turning = motion_rerank(kb, tracks.image_up(), F5, nb, 256, 10, 5)
+    assert turning.rows[10, 0] == own and turning.distances[10, 0] < 1e-3
+    facing = motion_rerank(replace(kb, headings=None), tracks.image_up(), F5, nb, 256, 10, 5)
+    assert facing.distances[10, list(facing.rows[10]).index(own)] > 0.3
 
 
 def test_missing_points_leave_the_window_and_invalid_frames_stay_invalid(solver_kb, held_out):
