@@ -477,8 +477,9 @@ def inputs_digest(files, settings: KBSettings) -> str:
 
 
 def load_or_build(mocap_paths, folder: Path, settings: KBSettings, progress=None):
-    """Load the knowledge base cached in ``folder`` if its inputs and settings are unchanged,
-    else build and save it. Returns (kb, built: bool, skipped files)."""
+    """Load the knowledge base cached in ``folder`` if its inputs and settings are unchanged
+    (and it keeps the poses' headings: a cache saved before them is rebuilt once), else build
+    and save it. Returns (kb, built: bool, skipped files)."""
     from ..ingest.mocap import discover_mocap, load_library
 
     files = discover_mocap(mocap_paths)
@@ -487,7 +488,7 @@ def load_or_build(mocap_paths, folder: Path, settings: KBSettings, progress=None
     if (folder / "meta.json").is_file():
         try:
             kb = load_knowledge_base(folder)
-            if kb.meta.get("inputs_digest") == digest:
+            if kb.meta.get("inputs_digest") == digest and kb.headings is not None:
                 return kb, False, kb.meta.get("skipped", [])
         except InputError:
             pass  # a corrupt cache is rebuilt

@@ -120,9 +120,16 @@ def test_the_headings_removed_are_kept_and_mirrored_ones_turn_the_other_way(tmp_
     np.testing.assert_allclose(step, np.radians(37.0), atol=1e-4)
     save_knowledge_base(kb, tmp_path / "kb")
     np.testing.assert_array_equal(load_knowledge_base(tmp_path / "kb").headings, kb.headings)
-    # a knowledge base saved before headings were kept loads without them
-    (tmp_path / "kb" / "headings.npy").unlink()
-    assert load_knowledge_base(tmp_path / "kb").headings is None
+    # a knowledge base saved before headings were kept loads without them; as a cache it is
+    # built again once, with them
+    files = [DATA / CLIPS[0]]
+    cached, built, _ = load_or_build(files, tmp_path / "cache", SMALL)
+    assert built and cached.headings is not None
+    (tmp_path / "cache" / "headings.npy").unlink()
+    assert load_knowledge_base(tmp_path / "cache").headings is None
+    again, built, _ = load_or_build(files, tmp_path / "cache", SMALL)
+    assert built and again.headings is not None
+    assert not load_or_build(files, tmp_path / "cache", SMALL)[1]
 
 
 @needs_data
