@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from core import checks
-from core.cli import _json_text, main
+from core.cli import main
+from core.commands.common import json_text
 from core.errors import InputError
 from core.formats.markers import read_markers
 from core.formats.openpose import read_openpose
@@ -406,7 +407,7 @@ def test_markers_on_one_pixel_or_far_outside_the_frame_are_refused(tmp_path):
 
 
 def test_the_printed_summary_is_json_without_infinity():
-    text = _json_text({"mean_residual_px": float("inf"), "x": [float("nan"), 1.5]})
+    text = json_text({"mean_residual_px": float("inf"), "x": [float("nan"), 1.5]})
     assert json.loads(text) == {"mean_residual_px": None, "x": [None, 1.5]}
 
 

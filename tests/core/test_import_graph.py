@@ -1,7 +1,7 @@
 """The arrows of core's import graph run one way (docs/DESIGN.md, "Layout"):
-body → ingest / formats → knowledge → solve → evaluation → cli; retarget needs only body; the
-foundation (checks, errors, outputs, parallel, presets) imports no sub-package; nothing imports
-pose_from_video.
+body → ingest / formats → knowledge → solve → evaluation → commands → cli; retarget needs only
+body; the foundation (checks, errors, outputs, parallel, presets) imports no sub-package; nothing
+imports pose_from_video.
 
 Read from the sources with ``ast`` (function-level imports included), so it also holds for
 imports that run only on some paths.
@@ -37,7 +37,7 @@ ALLOWED: dict[str, set[str]] = {
         "quadruped",
         "detect",
     },
-    "cli": {
+    "commands": {
         "body",
         "ingest",
         "formats",
@@ -49,6 +49,7 @@ ALLOWED: dict[str, set[str]] = {
         "quadruped",
         "detect",
     },
+    "cli": {"commands"},
     "__main__": {"cli"},
 }
 """Sub-package → the other sub-packages it may import (itself and the foundation always)."""
