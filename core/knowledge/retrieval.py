@@ -13,8 +13,8 @@ orthonormal (Helmert) basis of that subspace; the tree is built on the features 
 (F5: 10 -> 8 coordinates), which keeps every distance (up to float rounding), makes the float64 copy
 20% smaller and its build faster. Queries are expressed in the same basis; whatever part of a
 query lies outside the subspace is added back to the distances, so they are exact for any query.
-The float64 tree input is filled chunk by chunk (a memory-mapped ``.npy`` is read with plain
-file reads), so the stored float32 features never sit in memory a second time.
+The float64 tree input is filled chunk by chunk (``tree_input``: a memory-mapped ``.npy`` is read
+with plain file reads), so the stored float32 features never sit in memory a second time.
 
 The tree holds the rows in *camera-major* order (tree row ``i`` is camera ``i // N``, pose
 ``i % N``, N poses), not the stored pose-major order: consecutive tree rows are then consecutive
@@ -40,7 +40,6 @@ import contextlib
 import os
 import pickle
 from collections.abc import Iterable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,9 +48,9 @@ from scipy.spatial import cKDTree
 
 from ..body.projection import normalize_2d
 from ..errors import InputError
-from ..parallel import usable_cores
 from .features import chosen_feature_sets, feature_basis
 from .knowledge_base import KnowledgeBase
+from .tree_input import reduced_features, transposed_rows, tree_input
 
 TREE_FORMAT = "pose_from_video.kdtree/3"  # /3: camera-major rows
 
@@ -61,8 +60,6 @@ TREE_FORMAT = "pose_from_video.kdtree/3"  # /3: camera-major rows
 # for clips up to several thousand frames.
 _TREE_OPTIONS = {"balanced_tree": False, "compact_nodes": False}
 _CACHE_SIZE = 6  # the robust image solve (ch. 7.4) queries five joint sets per image
-_CHUNK_ROWS = 1 << 20  # rows per chunk when filling the tree input (40 MB of F5 float32)
-_MAX_FEATURE = 1e6  # normalised 2D poses are of order 1 (a tiny height can make them larger)
 # (id(kb), feature set, leafsize) -> (the features array the tree was built from, tree).
 # Holding the array keeps its id unique, so a new kb reusing an old id(kb) is detected.
 # What a saved tree's pickle may name: numpy's array reconstruction (both numpy 1 and 2 module
@@ -132,135 +129,6 @@ def _validate_k(k: object, n_rows: int, feature_set: str) -> int:
             f"expected k between 1 and {n_rows} (rows of feature set {feature_set!r}), got {k!r}"
         )
     return int(k)
-
-
-def _mapped_file(features: np.ndarray) -> tuple[str, int] | None:
-    """(path, byte offset) when ``features`` is a whole memory-mapped ``.npy`` (not a slice of
-    the map), which is then better read with plain file reads; else None."""
-    path = getattr(features, "filename", None)
-    offset = getattr(features, "offset", None)
-    if (
-        isinstance(features, np.memmap)
-        and path is not None
-        and offset is not None
-        and features.flags.c_contiguous
-        and os.path.getsize(path) == offset + features.nbytes
-    ):
-        return path, int(offset)
-    return None
-
-
-def _row_chunks(features: np.ndarray, chunk: int):
-    """Yield (start, rows) of a 2-D array chunk by chunk.
-
-    A memory-mapped ``.npy`` (``np.load(mmap_mode="r")``) is read with plain file reads instead:
-    pages touched through the map would count in this process's resident memory.
-    """
-    n = len(features)
-    mapped = _mapped_file(features)
-    if mapped is None:
-        for start in range(0, n, chunk):
-            yield start, np.asarray(features[start : start + chunk])
-        return
-    path, offset = mapped
-    buf = np.empty((min(chunk, n), features.shape[1]), dtype=features.dtype)
-    with open(path, "rb") as f:
-        f.seek(offset)
-        for start in range(0, n, chunk):
-            part = buf[: min(chunk, n - start)]
-            if f.readinto(memoryview(part).cast("B")) != part.nbytes:
-                raise InputError(f"{path}: features file ends early (row {start} of {n})")
-            yield start, part
-
-
-def reduced_features(
-    features: np.ndarray, basis: np.ndarray, chunk: int = _CHUNK_ROWS
-) -> np.ndarray:
-    """(n_rows, D) float64 ``features @ basis``, computed chunk by chunk."""
-    out = np.empty((len(features), basis.shape[1]), dtype=np.float64)
-    for start, part in _row_chunks(features, chunk):
-        np.matmul(part.astype(np.float64), basis, out=out[start : start + len(part)])
-    return out
-
-
-def _read_rows(features: np.ndarray, start: int, stop: int) -> np.ndarray:
-    """Rows [start, stop) of a 2-D array as a fresh in-memory array (thread-safe).
-
-    A whole memory-mapped ``.npy`` is read with ``os.pread`` (see :func:`_row_chunks`).
-    """
-    mapped = _mapped_file(features)
-    if mapped is None:
-        return np.array(features[start:stop])
-    path, offset = mapped
-    part = np.empty((stop - start, features.shape[1]), dtype=features.dtype)
-    row_bytes = features.shape[1] * features.dtype.itemsize
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        view, done = memoryview(part).cast("B"), 0
-        while done < part.nbytes:
-            got = os.preadv(fd, [view[done:]], offset + start * row_bytes + done)
-            if got <= 0:
-                raise InputError(f"{path}: features file ends early (row {start} of {stop})")
-            done += got
-    finally:
-        os.close(fd)
-    return part
-
-
-def tree_input(
-    features: np.ndarray, basis: np.ndarray, n_cameras: int, workers: int | None = None
-) -> np.ndarray:
-    """The kd-tree's input: ``features @ basis`` in camera-major row order.
-
-    Parameters
-    ----------
-    features : (N * C, 2F) stored pose-major features (row ``p * C + c``).
-    basis : (2F, D) from ``features.feature_basis``.
-    n_cameras : C.
-    workers : threads (default: the cores this process may use); numpy releases the GIL.
-
-    Returns
-    -------
-    (N * C, D) float64, row ``c * N + p`` = stored row ``p * C + c`` in ``basis`` coordinates.
-    """
-    n_rows = len(features)
-    if n_cameras < 1 or n_rows % n_cameras:
-        raise InputError(f"expected a multiple of {n_cameras} rows, got {n_rows}")
-    n_poses = n_rows // n_cameras
-    out = np.empty((n_rows, basis.shape[1]), dtype=np.float64)
-    out3 = out.reshape(n_cameras, n_poses, basis.shape[1])
-    step = max(1, _CHUNK_ROWS // n_cameras)  # poses per chunk
-
-    def fill(p0: int) -> None:
-        p1 = min(p0 + step, n_poses)
-        part = _read_rows(features, p0 * n_cameras, p1 * n_cameras).astype(np.float64)
-        if not np.abs(part).max(initial=0.0) <= _MAX_FEATURE:  # NaN fails the comparison too
-            where = getattr(features, "filename", None) or "the knowledge base's features"
-            raise InputError(
-                f"{where}: expected finite features within +-{_MAX_FEATURE:g} (normalised 2D "
-                f"poses), got {show_bad(part)} in rows {p0 * n_cameras} to {p1 * n_cameras - 1}"
-            )
-        part = part.reshape(p1 - p0, n_cameras, -1)
-        for c in range(n_cameras):  # one product per camera writes its rows in place
-            np.matmul(part[:, c], basis, out=out3[c, p0:p1])
-
-    with ThreadPoolExecutor(max(1, int(workers or usable_cores()))) as pool:
-        list(pool.map(fill, range(0, n_poses, step)))
-    return out
-
-
-def show_bad(a: np.ndarray) -> str:
-    """The first entry of ``a`` that is not finite, else its largest magnitude, as text."""
-    bad = ~np.isfinite(a)
-    return f"{a[bad].flat[0]}" if bad.any() else f"{np.abs(a).max():g}"
-
-
-def _transposed_rows(rows: np.ndarray, n_inner: int, n_outer: int) -> np.ndarray:
-    """Row ``a * n_inner + b`` of an (n_outer, n_inner) table as a row of its transpose,
-    ``b * n_outer + a``: knowledge-base rows (pose * C + camera) to tree rows (camera * N + pose)
-    with n_inner = C, and back with n_inner = N."""
-    rows = np.asarray(rows, dtype=np.int64)
-    return (rows % n_inner) * n_outer + rows // n_inner
 
 
 def _cached_tree(kb: KnowledgeBase, feature_set: str, leafsize: int, basis: np.ndarray) -> cKDTree:
@@ -404,11 +272,11 @@ class Retriever:
 
     def kb_rows(self, tree_rows: np.ndarray) -> np.ndarray:
         """Knowledge-base rows (pose * C + camera) of tree rows (camera * N + pose), any shape."""
-        return _transposed_rows(tree_rows, self.n_rows // self.n_cameras, self.n_cameras)
+        return transposed_rows(tree_rows, self.n_rows // self.n_cameras, self.n_cameras)
 
     def tree_rows(self, kb_rows: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`kb_rows`."""
-        return _transposed_rows(kb_rows, self.n_cameras, self.n_rows // self.n_cameras)
+        return transposed_rows(kb_rows, self.n_cameras, self.n_rows // self.n_cameras)
 
     def nearest_rows(self, reduced: np.ndarray, k: int, eps: float = 0.0) -> np.ndarray:
         """(M, k) knowledge-base rows nearest to queries already in ``basis`` coordinates.
@@ -468,7 +336,7 @@ class Retriever:
         n_cameras = len(kb.cameras)
         same_shape = tuple(payload["shape"]) == features.shape and tree.n == len(features)
         if same_shape:  # tree rows are camera-major (see the module docstring)
-            at = _transposed_rows(sample, n_cameras, len(features) // n_cameras)
+            at = transposed_rows(sample, n_cameras, len(features) // n_cameras)
         if (
             not same_shape
             or not np.array_equal(payload["basis"], basis)

@@ -15,14 +15,8 @@ from core.knowledge.features import (
     feature_basis,
     load_feature_sets,
 )
-from core.knowledge.retrieval import (
-    Retriever,
-    cached_retriever,
-    clear_tree_cache,
-    query_tracks,
-    reduced_features,
-    tree_input,
-)
+from core.knowledge.retrieval import Retriever, cached_retriever, clear_tree_cache, query_tracks
+from core.knowledge.tree_input import reduced_features, tree_input
 
 JOINTS = (
     "pelvis", "spine", "chest", "neck", "head",
