@@ -266,7 +266,10 @@ class RobustImageConfig:
     detector's heat maps (``solve.redetection``), how often the 2D pose is detected again with
     binaries from the kept retrieved poses and the whole solve re-run (sec. 7.4.3: 1 is the
     seed's two iterations; the preset: 0, it lowers PCK on LSP photos);
-    redetect_binary_weight: those binaries' weight against the log unaries.
+    redetect_binary_weight: those binaries' weight against the log unaries;
+    retrieval_min_confidence: a given joint of lower confidence is left out of the retrieval
+    (the knowledge base's largest feature set without it, when it has one) and counts in the
+    fit by its confidence only.
     """
 
     name: str = "image_robust"
@@ -298,6 +301,7 @@ class RobustImageConfig:
     limb_threshold: float = 4.0
     max_limbs: int = 2
     limb_sets: tuple[str, ...] = ("upper14", "lower14", "left14", "right14")
+    retrieval_min_confidence: float = 0.0
 
 
 ROBUST_IMAGE_SOLVER_SCHEMA = Table(
@@ -322,6 +326,7 @@ ROBUST_IMAGE_SOLVER_SCHEMA = Table(
         "limb_threshold": number(0.0, 1e6),
         "max_limbs": integer(0, 4),
         "limb_sets": STRINGS,
+        "retrieval_min_confidence": number(0.0, 1.0),
         "weights": Table(keys={k: _WEIGHT for k in _ROBUST_WEIGHTS}, required=_ROBUST_WEIGHTS),
     },
     required=("weights", "joint_sets"),

@@ -164,7 +164,8 @@ def swapped_names(joint_names) -> tuple[str, ...]:
     return tuple(swapped_name(n) for n in joint_names)
 
 
-def _check_points(kb: KnowledgeBase, points_up: np.ndarray, joint_names) -> None:
+def check_points(kb: KnowledgeBase, points_up: np.ndarray, joint_names) -> None:
+    """Raise InputError unless ``points_up`` is (n, 2) for n canonical ``joint_names``."""
     p = np.asarray(points_up)
     names = tuple(joint_names)
     if p.shape != (len(names), 2):
@@ -371,8 +372,13 @@ def lift_fit(
     poses, cams = reading["poses"][kn], reading["cams"][kn]
     nb_rot, nb_pos = aligned_neighbours(kb, poses, cams, 0.0)  # the camera at azimuth 0
     proj = scale * nb_pos[:, fidx] @ camera_axes(0.0, el).T  # (K, n, 2)
-    shift = points.mean(axis=0) - proj.mean(axis=1)  # (K, 2) each neighbour's root, centred
-    misfit = np.sum((proj + shift[:, None] - points) ** 2, axis=(1, 2))
+    if w is None:
+        shift = points.mean(axis=0) - proj.mean(axis=1)  # (K, 2) each neighbour's root, centred
+        misfit = np.sum((proj + shift[:, None] - points) ** 2, axis=(1, 2))
+    else:  # a joint of weight ~0 (unsure, maybe wrong) neither places nor picks the starts
+        share = w / w.sum()
+        shift = share @ points - np.einsum("i,kic->kc", share, proj)
+        misfit = np.einsum("i,kic->k", w, (proj + shift[:, None] - points) ** 2)
     start = replace(settings, iterations=config.lift_start_iterations)
     for k in np.argsort(misfit)[: config.lift_starts]:
         lifted = lift_pose(*args, nb_rot[k], el, scale, shift[k], points, fidx, w, start)
@@ -397,6 +403,7 @@ def solve_image(
     joint_names,
     config: ImageConfig | None = None,
     weights: np.ndarray | None = None,
+    retrieved: np.ndarray | None = None,
 ) -> ImagePose:
     """3D pose of one image from its 2D joints.
 
@@ -408,6 +415,9 @@ def solve_image(
     config : solver settings; default the ``image`` preset.
     weights : (n_joints,) >= 0, each joint's weight in the lift (a detector's confidences);
         default 1.
+    retrieved : (n_joints,) bool, the given joints that retrieval, camera and fit may use
+        (default every given one); the others count in the lift only, by their ``weights``
+        (a detection too weak to pick neighbours by).
 
     Returns
     -------
@@ -416,15 +426,20 @@ def solve_image(
     config = config or load_image_config()
     t0 = time.perf_counter()
     names = tuple(joint_names)
-    _check_points(kb, points_up, names)
+    check_points(kb, points_up, names)
     pts = np.asarray(points_up, dtype=np.float64)
-    best = _reading(kb, pts, names, config)
+    if retrieved is not None and np.shape(retrieved) != (len(names),):
+        raise InputError(
+            f"expected {len(names)} retrieval flags, one per joint, got {np.shape(retrieved)}"
+        )
+    query = pts if retrieved is None else np.where(np.asarray(retrieved)[:, None], pts, np.nan)
+    best = _reading(kb, query, names, config)
     alt = None
     if config.check_mirror:
         # The swapped reading's camera LM may stop early: it only has to show whether that
         # reading is competitive (its energy after 3 evaluations was within 4 % of the full
         # LM's on 150 held-out images); it is completed if that reading is chosen.
-        alt = _reading(kb, pts, swapped_names(names), config, config.mirror_camera_nfev)
+        alt = _reading(kb, query, swapped_names(names), config, config.mirror_camera_nfev)
     # The prior decides between the two readings: how well the retrieved poses explain the 2D
     # joints (the camera energy of eq. 6.4); the given reading wins unless clearly worse.
     swapped = alt is not None and alt["camera_energy"] < config.switch_ratio * best["camera_energy"]
@@ -445,8 +460,10 @@ def solve_image(
         lifted = lift_fit(kb, best, rot, scale, root_px, config, target)
         radius = float(np.sqrt(np.mean(np.sum((target[0] - target[0].mean(0)) ** 2, axis=1))))
         # a lift that still misses a joint by far chased 2D joints no pose explains (a wrong
-        # limb): the fit, which the prior held, is kept
-        if lifted.residual_px.max() <= config.lift_fallback * radius:
+        # limb): the fit, which the prior held, is kept; a joint counts by its weight (one the
+        # detector is unsure of may be missed)
+        missed = lifted.residual_px * (1.0 if target[2] is None else target[2])
+        if missed.max() <= config.lift_fallback * radius:
             rot, pos, scale, root_px = (
                 lifted.rotations,
                 lifted.skeleton_positions,  # the knowledge base's skeleton, like the fit

@@ -17,6 +17,11 @@ onto a figure no knowledge-base pose explains. Here:
    base's feature set of the remaining joints (``presets/features.toml``: ``no_left_arm14`` ...,
    ``upper14``, ``left14``, ``right14``), camera, fit and lift without them; the dropped
    limb's 3D comes from the retrieved poses alone. Steps 2-3 repeat up to ``max_limbs`` times.
+
+A joint given with a confidence below ``min_confidence`` (a detection the detector is unsure
+of) is left out of every retrieval in the same way, as if its limb were dropped, but stays in
+the lifts at its confidence: a wrong one then moves neither the neighbours nor the pose much,
+a right one still places its limb.
 """
 
 from dataclasses import dataclass, fields, replace
@@ -28,7 +33,7 @@ from ..body.projection import camera_axes
 from ..errors import InputError
 from ..knowledge.knowledge_base import KnowledgeBase
 from .config import ImageConfig, load_image_config
-from .image import ImagePose, solve_image, unturned
+from .image import ImagePose, check_points, solve_image, unturned
 from .image_camera import ImageCamera
 from .lift import LiftSettings, lift_pose
 from .neighbours import aligned_positions
@@ -129,6 +134,7 @@ def solve_image_limbs(
     max_limbs: int = 2,
     limb_sets=LIMB_SETS,
     confidences: np.ndarray | None = None,
+    min_confidence: float = 0.0,
 ) -> LimbOutlierPose:
     """3D pose of one image whose limbs may be wrong (see the module notes).
 
@@ -147,6 +153,9 @@ def solve_image_limbs(
         is one kd-tree in memory (~1.5 GB for 9M rows of F14 without a limb): the seed's
         ``upper14 lower14 left14 right14`` serve the robust solve of ch. 7.4 as well.
     confidences : (n,) in [0, 1], the joints' weights in the lifts (default 1).
+    min_confidence : a given joint of lower confidence is left out of every retrieval (the
+        knowledge base's largest feature set without it; when it has none, the joint is used)
+        and counts in the lifts by its confidence only.
 
     Returns
     -------
@@ -161,9 +170,15 @@ def solve_image_limbs(
     )
     names = tuple(joint_names)
     pts = np.asarray(points_up, dtype=np.float64)
+    check_points(kb, pts, names)
     conf = np.ones(len(names)) if confidences is None else np.asarray(confidences, float)
-    pose = solve_image(kb, pts, names, config, conf)  # checks the input
+    sure = conf >= min_confidence
+
+    def retrieved(kept: np.ndarray) -> np.ndarray:  # the joints of ``kept`` to retrieve by
+        return kept & sure if _solvable(kb, names, kept & sure, config) else kept
+
     counted = np.isfinite(pts).all(axis=1)
+    pose = solve_image(kb, pts, names, config, conf, retrieved(counted))
     found, rounds, seconds = [], [], pose.seconds
     while len(found) < max_limbs:
         left = max_limbs - len(found)
@@ -178,7 +193,8 @@ def solve_image_limbs(
         drop = np.array([any(n in LIMBS[k] for k in limbs) for n in names])
         if _solvable(kb, names, counted & ~drop, config):  # retrieve, fit and lift again
             counted = counted & ~drop
-            pose = solve_image(kb, np.where(counted[:, None], pts, np.nan), names, config, conf)
+            kept = np.where(counted[:, None], pts, np.nan)
+            pose = solve_image(kb, kept, names, config, conf, retrieved(counted))
             seconds += pose.seconds
         else:  # no feature set of the joints left: the same neighbours, lifted without them
             counted = counted & ~drop

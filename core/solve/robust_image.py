@@ -212,6 +212,18 @@ def _retrieve_set(kb, family, fs, query, names, points, conf, sigma, config) -> 
     return SetRetrieval(family, fs, poses, cams, positions, px, energy, projected, ev, score)
 
 
+def _set_retrievals(kb, present: set, query, names, points, conf, sigma, config) -> dict:
+    """{family: SetRetrieval} of every joint-set family complete in ``present``."""
+    sets = {}
+    for family, candidates in config.joint_sets.items():
+        fs = _complete_set(kb, candidates, present)
+        if fs is not None:
+            found = _retrieve_set(kb, family, fs, query, names, points, conf, sigma, config)
+            if found is not None:
+                sets[family] = found
+    return sets
+
+
 def _complete_set(kb, candidates, given: set) -> str | None:
     for fs in candidates:
         if fs in kb.features and given.issuperset(kb.feature_joints[fs]):
@@ -306,14 +318,14 @@ def solve_image_robust(
     query, query_conf = points, conf
     for _ in range(config.iterations):  # sec. 7.4.3: x_hat is the next query
         present = {n for n, c in zip(names, query_conf > 0, strict=True) if c}
-        sets = {}
-        for family, candidates in config.joint_sets.items():
-            fs = _complete_set(kb, candidates, present)
-            if fs is None:
-                continue
-            found = _retrieve_set(kb, family, fs, query, names, points, conf, sigma, config)
-            if found is not None:
-                sets[family] = found
+        sure = {
+            n
+            for n, c in zip(names, query_conf >= config.retrieval_min_confidence, strict=True)
+            if c
+        }
+        sets = _set_retrievals(kb, sure & present, query, names, points, conf, sigma, config)
+        if not sets:  # no set without the unsure joints: retrieve with them
+            sets = _set_retrievals(kb, present, query, names, points, conf, sigma, config)
         if not sets:
             raise InputError(
                 f"expected the joints of one of the knowledge base's joint sets "
@@ -351,6 +363,7 @@ def _limbs_result(kb, names, points, conf, config, t0) -> RobustImagePose:
         config.max_limbs,
         config.limb_sets,
         conf,
+        config.retrieval_min_confidence,
     )
     fields_ = {f.name: getattr(r, f.name) for f in dataclasses.fields(ImagePose)}
     fields_["seconds"] = time.perf_counter() - t0

@@ -123,10 +123,11 @@ def test_solve_image_robust_takes_the_weights_of_the_file(robust, tmp_path, caps
     np.testing.assert_allclose(zero, gone, atol=1e-9)
     assert np.abs(low - plain).max() > 1e-3  # the weights reach the solve
     # on this two-clip knowledge base the robust solve (method "limbs") judges the arm wrong
-    # and drops it: measured rec_err 0.280 (weights 1), 0.379 (arm 0.05: too light for the
-    # limb test to judge it, it still enters the retrieval), 0.280 (arm 0); no accuracy claim
+    # and drops it (weights 1); at 0.05 the arm is below the preset's retrieval_min_confidence
+    # and left out of the retrieval, and weighs ~nothing in the lift: measured rec_err 0.280
+    # (weights 1), 0.291 (arm 0.05; 0.379 while it entered the retrieval), 0.280 (arm 0)
     errors = [rec_err(x, truth).mean() for x in (plain, low, zero)]
-    assert max(errors) - min(errors) < 0.15, errors
+    assert max(errors) - min(errors) < 0.05, errors
 
 
 def test_solve_video_takes_the_weights_of_the_file(solver_kb, tmp_path, capsys):

@@ -121,3 +121,34 @@ def test_a_knowledge_base_without_the_sets_is_one_clear_error(limbs_kb, walk):
         InputError, match=r"feature sets of F14 without limbs \(nope14\).*--features"
     ):
         solve_image_limbs(limbs_kb, x, F14, limb_sets=("nope14",))
+
+
+def test_an_unsure_wrong_joint_is_left_out_of_the_retrieval(limbs_kb, walk):
+    """A wrist moved by 30 % of the body height at confidence 0.05 (too light for the limb
+    test to judge): below ``min_confidence`` it leaves the retrieval and weighs ~nothing in the
+    lift; at ``min_confidence`` 0 it picks the neighbours like a sure joint."""
+    wrist = F14.index("left_wrist")
+    conf = np.ones(14)
+    conf[wrist] = 0.05
+    errs = {"clean": [], "retrieved": [], "left out": []}
+    for f in FRAMES:
+        truth = walk[f]
+        x = _image(truth, 40.0 + 8 * f, 20.0)
+        bad = x.copy()
+        bad[wrist] += 0.3 * 300.0 * body_height(truth) * np.array([0.8, -0.6])
+        sure = solve_image_limbs(limbs_kb, bad, F14, confidences=conf)
+        unsure = solve_image_limbs(limbs_kb, bad, F14, confidences=conf, min_confidence=0.3)
+        assert sure.feature_set == "F14" and sure.outlier_limbs == ()
+        assert "left_wrist" not in limbs_kb.feature_joints[unsure.feature_set]
+        assert not unsure.outliers.any()  # left out of the retrieval, not judged wrong
+        errs["clean"].append(rec_err(solve_image_limbs(limbs_kb, x, F14).normalised, truth)[0])
+        errs["retrieved"].append(rec_err(sure.normalised, truth)[0])
+        errs["left out"].append(rec_err(unsure.normalised, truth)[0])
+    m = {k: float(np.mean(v)) for k, v in errs.items()}
+    # measured: clean 0.078, the wrist retrieved 0.277, left out 0.135
+    assert m["left out"] < 0.6 * m["retrieved"] and m["left out"] < m["clean"] + 0.08, m
+    # the preset leaves it out as well (a robust solve with the detector's confidences)
+    config = load_robust_image_config()
+    assert config.retrieval_min_confidence == 0.3
+    r = solve_image_robust(limbs_kb, bad, F14, conf)
+    assert "left_wrist" not in limbs_kb.feature_joints[r.joint_set]
