@@ -196,6 +196,8 @@ class ImageConfig:
     lift_start_iterations: int = 8
     lift_robust: float = float("inf")  # the Cauchy kernel's c (lift.LiftSettings.robust)
     lift_fallback: float = float("inf")  # keep the fit when the lift misses a joint by more
+    # than this share of the 2D joints' rms radius
+    lift_consensus: float = 0.0  # > 0: the lifts blended, weights exp(-(cost - min) / this)
 
     def joint_weights(self, joint_names) -> np.ndarray:
         """(J,) DoF weights over their mean; ones where the preset gives no DoF."""
@@ -230,6 +232,7 @@ IMAGE_SOLVER_SCHEMA = Table(
         "lift_start_iterations": _NFEV,
         "lift_robust": number(1e-3, 1e6),
         "lift_fallback": number(0.0, 1e6),
+        "lift_consensus": number(0.0, 1e6),
     },
     required=("weights",),
 )

@@ -380,11 +380,27 @@ def lift_fit(
         shift = share @ points - np.einsum("i,kic->kc", share, proj)
         misfit = np.einsum("i,kic->k", w, (proj + shift[:, None] - points) ** 2)
     start = replace(settings, iterations=config.lift_start_iterations)
+    lifts = [best]
     for k in np.argsort(misfit)[: config.lift_starts]:
-        lifted = lift_pose(*args, nb_rot[k], el, scale, shift[k], points, fidx, w, start)
-        if lifted.cost < best.cost:
-            best = lifted
-    return best
+        lifts.append(lift_pose(*args, nb_rot[k], el, scale, shift[k], points, fidx, w, start))
+    best = min(lifts, key=lambda x: x.cost)
+    if config.lift_consensus <= 0:
+        return best
+    # the lifts' rotations averaged with weights exp(-(cost - min cost) / lift_consensus) and
+    # lifted once more: near-equal lifts of different depth layouts are blended, not picked
+    # between (validation images: 0.227 -> 0.217 rec_err, benchmarks/IMAGE_RESULTS.md)
+    cost = np.array([x.cost for x in lifts])
+    share = np.exp(-(cost - cost.min()) / config.lift_consensus)
+    blended = average_rotations(np.stack([x.rotations for x in lifts]), share, best.rotations)
+    return lift_pose(*args, blended, el, best.scale, best.root_px, points, fidx, w, settings)
+
+
+def average_rotations(rotations: np.ndarray, weights: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """(J, 4) the weighted mean of unit quaternions (K, J, 4) per joint, each first turned to
+    the hemisphere of ``near`` (J, 4), normalised; weights (K,) >= 0, not all 0."""
+    sign = np.where(np.sum(rotations * near[None], axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
+    mean = np.einsum("k,kjc->jc", np.asarray(weights, dtype=np.float64), sign * rotations)
+    return mean / np.linalg.norm(mean, axis=-1, keepdims=True)
 
 
 def _lift_target(kb: KnowledgeBase, pts: np.ndarray, names, weights):

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.body import quaternion as quat
 from core.body.canonical import CANONICAL_JOINTS
 from core.body.projection import camera_axes, camera_grid
 from core.errors import InputError
@@ -18,6 +19,7 @@ from core.knowledge.features import load_feature_sets
 from core.knowledge.knowledge_base import KBSettings, KnowledgeBase, build_knowledge_base
 from core.solve.config import load_image_config
 from core.solve.image import (
+    average_rotations,
     mirrored_pose_positions,
     solve_image,
     solve_images,
@@ -112,6 +114,38 @@ def test_solve_image_recovers_a_synthetic_view(image_kb, walk):
         seen = _image(walk[f], az, el, 280.0)
         assert np.mean(np.linalg.norm(proj - seen, axis=1)) < 15.0
     assert max(errs) < 0.3
+
+
+def test_average_rotations_is_the_weighted_mean_per_joint():
+    axis = np.array([0.0, 0.0, 1.0])
+    a = quat.from_axis_angle(axis, np.array(0.2))
+    b = quat.from_axis_angle(axis, np.array(0.8))
+    near = np.stack([a, a])
+    # each joint's mean of the two: a rotation about the shared axis by the mean angle; a
+    # quaternion given as its negative (the same rotation) counts the same
+    both = np.stack([np.stack([a, a]), np.stack([b, -b])])
+    mean = average_rotations(both, np.array([1.0, 1.0]), near)
+    np.testing.assert_allclose(mean, np.stack([quat.from_axis_angle(axis, np.array(0.5))] * 2))
+    np.testing.assert_allclose(average_rotations(both, np.array([1.0, 0.0]), near), near)
+    np.testing.assert_allclose(
+        np.linalg.norm(average_rotations(both, np.array([3.0, 1.0]), near), axis=1), 1.0
+    )
+
+
+def test_the_consensus_lift_still_fits_the_view(image_kb, walk):
+    """lift_consensus > 0: the lifts blended by their costs and lifted once more; the pose
+    still reproduces the image as closely as the cheapest lift's."""
+    blend = dataclasses.replace(load_image_config(), lift_consensus=8.0)
+    for f, (az, el) in zip((10, 40), [(45.0, 20.0), (120.0, 40.0)], strict=True):
+        x = _image(walk[f], az, el, 280.0)
+        r = solve_image(image_kb, x, F14, blend)
+        cheapest = solve_image(image_kb, x, F14, dataclasses.replace(blend, lift_consensus=0.0))
+        assert r.residual_px < 1.5 * cheapest.residual_px + 1.0, (
+            r.residual_px,
+            cheapest.residual_px,
+        )
+        assert rec_err(r.normalised, walk[f])[0] < 0.3
+        assert np.abs(r.normalised - cheapest.normalised).max() > 1e-6  # the blend is used
 
 
 # --- feature sets --------------------------------------------------------------------------
