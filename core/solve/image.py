@@ -372,7 +372,7 @@ def lift_fit(
     poses, cams = reading["poses"][kn], reading["cams"][kn]
     nb_rot, nb_pos = aligned_neighbours(kb, poses, cams, 0.0)  # the camera at azimuth 0
     proj = scale * nb_pos[:, fidx] @ camera_axes(0.0, el).T  # (K, n, 2)
-    if w is None:
+    if w is None or np.ptp(w) == 0.0:  # equal weights: the plain mean and misfit
         shift = points.mean(axis=0) - proj.mean(axis=1)  # (K, 2) each neighbour's root, centred
         misfit = np.sum((proj + shift[:, None] - points) ** 2, axis=(1, 2))
     else:  # a joint of weight ~0 (unsure, maybe wrong) neither places nor picks the starts
