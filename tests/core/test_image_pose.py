@@ -217,10 +217,8 @@ def test_a_sketch_with_wrong_proportions_gives_a_plausible_pose(image_kb, walk):
         errs.append(rec_err(r.normalised, walk[f])[0])
         # the drawing is not reproduced exactly: human proportions do not fit it
         assert r.residual_px > 5.0
-    # measured 0.156 / 0.331 / 0.400 (the cheapest of 12 lifts, before the consensus lift of
-    # 24: 0.156 / 0.299 / 0.394)
     assert np.mean(errs) < 0.3
-    assert max(errs) < 0.42
+    assert max(errs) < 0.4
 
 
 # --- left / right ambiguity ----------------------------------------------------------------

@@ -145,8 +145,8 @@ def test_an_unsure_wrong_joint_is_left_out_of_the_retrieval(limbs_kb, walk):
         errs["retrieved"].append(rec_err(sure.normalised, truth)[0])
         errs["left out"].append(rec_err(unsure.normalised, truth)[0])
     m = {k: float(np.mean(v)) for k, v in errs.items()}
-    # measured: clean 0.074, the wrist retrieved 0.197, left out 0.126
-    assert m["left out"] < 0.75 * m["retrieved"] and m["left out"] < m["clean"] + 0.08, m
+    # measured: clean 0.078, the wrist retrieved 0.277, left out 0.135
+    assert m["left out"] < 0.6 * m["retrieved"] and m["left out"] < m["clean"] + 0.08, m
     # the preset leaves it out as well (a robust solve with the detector's confidences)
     config = load_robust_image_config()
     assert config.retrieval_min_confidence == 0.3
