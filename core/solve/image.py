@@ -388,7 +388,7 @@ def lift_fit(
         return best
     # the lifts' rotations averaged with weights exp(-(cost - min cost) / lift_consensus) and
     # lifted once more: near-equal lifts of different depth layouts are blended, not picked
-    # between (validation images: 0.227 -> 0.217 rec_err, benchmarks/IMAGE_RESULTS.md)
+    # between (off in the preset: no steady gain on validation, benchmarks/IMAGE_RESULTS.md)
     cost = np.array([x.cost for x in lifts])
     share = np.exp(-(cost - cost.min()) / config.lift_consensus)
     blended = average_rotations(np.stack([x.rotations for x in lifts]), share, best.rotations)

@@ -7,7 +7,9 @@ score otherwise, 0 or NaN for a joint not given) and:
 1. **Retrieval on joint sets** (sec. 7.4.1): K = 256 rows for each family upper, lower, left,
    right and all (the first knowledge-base feature set of the family whose joints are all
    given), each with its own camera (eq. 7.7: ``image_camera.refine_camera`` over its joints).
-   A set that leaves out a wrong joint retrieves poses that explain the other joints.
+   A set that leaves out a wrong joint retrieves poses that explain the other joints. A joint
+   of confidence below ``retrieval_min_confidence`` is not "given" for the first retrieval
+   (unless no set is complete without it).
 2. **Evidence** (eq. 7.13/7.14): every retrieved pose is projected by its set's camera; its
    weight is the sum over the given joints of the unaries phi_i(y) = c_i exp(-|y - x_i|^2 /
    (2 sigma^2)), normalised to [0, 1]. A wrong joint is far from every projection and adds ~0

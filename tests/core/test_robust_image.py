@@ -221,3 +221,27 @@ def test_final_fit_ch6_solves_the_refined_2d(robust_kb, walk):
     assert set(np.flatnonzero(r.outliers)) == set(leg)
     ch6 = rec_err(solve_image(robust_kb, bad, F14).normalised[None], truth[None])[0]
     assert rec_err(r.normalised[None], truth[None])[0] < 0.6 * ch6
+
+
+def test_an_unsure_joint_is_not_retrieved_by_the_joint_sets(robust_kb, walk):
+    """Method "sets": a wrist at confidence 0.05 (below retrieval_min_confidence) leaves the
+    first retrieval, so only the families without it (lower, right) retrieve; at
+    retrieval_min_confidence 0 every family does."""
+    wrist = F14.index("left_wrist")
+    conf = np.ones(14)
+    conf[wrist] = 0.05
+    truth = walk[20]
+    x = _image(truth, 70.0, 20.0)
+    x[wrist] += 0.3 * 300.0 * body_height(truth) * np.array([0.8, -0.6])
+    assert SETS.retrieval_min_confidence == 0.3
+    once = dataclasses.replace(SETS, iterations=1)  # set_scores: the first retrieval's
+    r = solve_image_robust(robust_kb, x, F14, conf, once)
+    every = solve_image_robust(
+        robust_kb, x, F14, conf, dataclasses.replace(once, retrieval_min_confidence=0.0)
+    )
+    assert set(r.set_scores) == {"lower", "right"}, r.set_scores
+    assert set(every.set_scores) == {"upper", "lower", "left", "right", "all"}
+    # the second iteration retrieves on the refined, complete x_hat with every family
+    assert len(solve_image_robust(robust_kb, x, F14, conf, SETS).set_scores) == 5
+    # no accuracy claim: here the evidence weights already pick the same set (rec_err 0.232
+    # both ways)
