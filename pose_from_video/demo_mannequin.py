@@ -19,6 +19,15 @@ CLOTHES = (0.03, 0.08, 0.42)
 SHOES = (0.025, 0.02, 0.015)
 FLOOR = ((0.30, 0.28, 0.25), (0.16, 0.15, 0.13))
 BACKDROP = (0.22, 0.24, 0.27)
+PALETTE = {
+    "skin": SKIN,
+    "clothes": CLOTHES,
+    "shoes": SHOES,
+    "floor": FLOOR[0],
+    "floor_dark": FLOOR[1],
+    "backdrop": BACKDROP,
+}
+"""The default colours (linear RGB) by name; ``RenderSettings.palette`` replaces any of them."""
 HEAD_RADIUS = 0.105  # metres
 HAND_RADIUS = 0.05
 SHOE_RADIUS = 0.05
@@ -61,14 +70,24 @@ def bone_radius(joint: str) -> float:
     return _LIMB
 
 
+def palette(settings) -> dict[str, tuple]:
+    """``PALETTE`` with ``settings.palette``'s colours in place of the defaults."""
+    unknown = sorted(set(settings.palette) - set(PALETTE))
+    if unknown:
+        raise ValueError(f"expected palette colours of {list(PALETTE)}, got {unknown}")
+    return PALETTE | {k: tuple(float(c) for c in v) for k, v in settings.palette.items()}
+
+
 def build(scene, world: np.ndarray, bones, settings, made: list, helpers) -> dict:
-    """The mannequin, floor and lights in ``scene``, keyed over the F frames of ``world``
-    (F, 19, 3); returns its objects {"sticks", "joints", "parts"}."""
-    _setup(scene, settings)
+    """The mannequin, floor (unless ``settings.floor`` is False) and lights in ``scene``, keyed
+    over the F frames of ``world`` (F, 19, 3), in ``palette(settings)``'s colours; returns its
+    objects {"sticks", "joints", "parts"}."""
+    colours = palette(settings)
+    _setup(scene, settings, colours["backdrop"])
     sticks = []
     for j, _ in bones:
         name = CANONICAL_JOINTS[j]
-        colour = SHOES if name in SHOE_BONES else CLOTHES
+        colour = colours["shoes"] if name in SHOE_BONES else colours["clothes"]
         sticks.append(helpers.stick(scene, name, bone_radius(name), colour, made))
     joint_radius = np.zeros(len(CANONICAL_JOINTS))
     for j, p in bones:
@@ -76,16 +95,17 @@ def build(scene, world: np.ndarray, bones, settings, made: list, helpers) -> dic
         joint_radius[j] = max(joint_radius[j], r if CANONICAL_JOINTS[j] not in SHOE_BONES else 0)
         joint_radius[p] = max(joint_radius[p], min(r, _LIMB + 0.02))
     joint_radius[_J["left_ankle"]] = joint_radius[_J["right_ankle"]] = SHOE_RADIUS
+    clothes = colours["clothes"]
     joints = {
-        j: helpers.sphere(scene, f"joint_{CANONICAL_JOINTS[j]}", CLOTHES, float(r), made)
+        j: helpers.sphere(scene, f"joint_{CANONICAL_JOINTS[j]}", clothes, float(r), made)
         for j, r in enumerate(joint_radius)
         if r > 0 and CANONICAL_JOINTS[j] not in ("head", "left_wrist", "right_wrist")
     }
     for j in (_J["left_ankle"], _J["right_ankle"]):
-        joints[j].active_material.diffuse_color = (*SHOES, 1.0)
+        joints[j].active_material.diffuse_color = (*colours["shoes"], 1.0)
     parts = {
-        name: helpers.sphere(scene, name, colour, radius, made)
-        for name, colour, radius, *_ in PARTS
+        name: helpers.sphere(scene, name, colours["skin"], radius, made)
+        for name, _, radius, *_ in PARTS
     }
     for obj in [*parts.values(), *joints.values(), *sticks]:
         obj.show_in_front = False
@@ -97,12 +117,14 @@ def build(scene, world: np.ndarray, bones, settings, made: list, helpers) -> dic
         ]
         for obj in [*parts.values(), *shoes]:
             obj.show_in_front = True
-    _floor(scene, float(world[..., 2].min()) - 0.5 * SHOE_RADIUS, made)
+    if settings.floor:
+        floor = (colours["floor"], colours["floor_dark"])
+        _floor(scene, float(world[..., 2].min()) - 0.5 * SHOE_RADIUS, floor, made)
     _key(scene, world, bones, sticks, joints, parts, helpers)
     return {"sticks": sticks, "joints": joints, "parts": parts}
 
 
-def _setup(scene, settings) -> None:
+def _setup(scene, settings, backdrop) -> None:
     scene.display.shading.light = "STUDIO"
     scene.display.shading.color_type = "MATERIAL"
     scene.display.shading.show_shadows = True
@@ -110,13 +132,16 @@ def _setup(scene, settings) -> None:
     scene.display.render_aa = "8"
     scene.render.use_motion_blur = bool(settings.motion_blur)
     scene.render.motion_blur_shutter = 0.5
-    scene.world.color = BACKDROP
+    scene.world.color = backdrop
+    if settings.transparent:  # the backdrop is left out: alpha 0 where no object is
+        scene.render.film_transparent = True
+        scene.render.image_settings.color_mode = "RGBA"
     scene.frame_start = 1
     scene.frame_end = settings.n_frames
 
 
-def _floor(scene, height: float, made: list) -> None:
-    """A 12 x 12 m checkered floor (two materials on alternate tiles) at ``height``."""
+def _floor(scene, height: float, colours, made: list) -> None:
+    """A 12 x 12 m checkered floor (the two ``colours`` on alternate tiles) at ``height``."""
     import bmesh
     import bpy
 
@@ -129,7 +154,7 @@ def _floor(scene, height: float, made: list) -> None:
         face.material_index = int(np.floor(c.x / TILE) + np.floor(c.y / TILE)) % 2
     bm.to_mesh(mesh)
     bm.free()
-    for i, colour in enumerate(FLOOR):
+    for i, colour in enumerate(colours):
         material = bpy.data.materials.new(f"pose_from_video_render_floor_{i}")
         material.diffuse_color = (*colour, 1.0)
         made.append(material)
@@ -173,7 +198,7 @@ def _linear(obj) -> None:
 def perspective_camera(scene, points3d: np.ndarray, pelvis: np.ndarray, settings, made):
     """A camera ``settings.camera_distance`` m from the middle of the figure's extent, at the
     settings' azimuth (from the walking direction) and elevation, its lens wide enough to hold
-    every point of ``points3d`` (F, n, 3) with a margin."""
+    every point of ``points3d`` (F, n, 3) with a margin (``settings.framing``)."""
     import bpy
     from mathutils import Euler, Matrix, Vector
 
@@ -204,6 +229,6 @@ def perspective_camera(scene, points3d: np.ndarray, pelvis: np.ndarray, settings
     depth = rel @ look
     aspect = settings.size[0] / settings.size[1]
     half = max(np.abs(rel @ right / depth).max(), np.abs(rel @ up / depth).max() * aspect)
-    half = 1.25 * half + 0.02
+    half = settings.framing * half + 0.02
     data.lens = 0.5 * data.sensor_width / half
     return obj

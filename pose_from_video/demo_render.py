@@ -133,6 +133,15 @@ class RenderSettings:
     motion_blur : Workbench motion blur ("realistic").
     self_occlusion : limbs may hide the head, hands and shoes ("realistic"; False draws those
         in front).
+    positions : (n_frames, 19, 3) canonical joints (metres, Z up) to render instead of frames
+        of ``bvh`` (``bvh`` and ``first_frame`` are then not read); None reads the clip.
+    palette : colours (linear RGB) replacing the mannequin's defaults ("realistic"): any of
+        "skin", "clothes", "shoes", "floor", "floor_dark", "backdrop" (``demo_mannequin.PALETTE``).
+    floor : draw the checkered floor ("realistic").
+    transparent : render RGBA PNGs, alpha 0 where no object is (the backdrop colour is not
+        drawn; "realistic"), to composite the figure over another image.
+    framing : the perspective lens holds the figure's extent from the image centre times this
+        ("realistic"; 1.25: a margin of a quarter of it).
     """
 
     n_frames: int = 24
@@ -147,6 +156,11 @@ class RenderSettings:
     camera_distance: float = 4.5
     motion_blur: bool = True
     self_occlusion: bool = True
+    positions: np.ndarray | None = None
+    palette: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    floor: bool = True
+    transparent: bool = False
+    framing: float = 1.25
 
 
 @dataclass(frozen=True)
@@ -229,7 +243,26 @@ def _figure(settings: RenderSettings) -> _Figure:
     unknown = sorted(set(settings.hidden_from) - set(MARKERS))
     if unknown:
         raise ValueError(f"expected hidden joints of {list(MARKERS)}, got {unknown}")
+    positions = _frames(settings)
+    pelvis = positions[:, CANONICAL_JOINTS.index("pelvis")]
+    world = positions - np.array([*pelvis.mean(axis=0)[:2], 0.0])  # (F, 19, 3)
+    parents = CANONICAL_PARENTS
+    drawn = settings.body or settings.style == "realistic"
+    bones = [(j, int(p)) for j, p in enumerate(parents) if p >= 0] if drawn else []
+    return _Figure(world, bones)
+
+
+def _frames(settings: RenderSettings) -> np.ndarray:
+    """(n_frames, 19, 3) the joints to render: ``settings.positions``, else the clip's frames."""
     n_frames, first = settings.n_frames, settings.first_frame
+    if settings.positions is not None:
+        positions = np.asarray(settings.positions, dtype=np.float64)
+        expected = (n_frames, len(CANONICAL_JOINTS), 3)
+        if positions.shape != expected or not np.isfinite(positions).all():
+            raise ValueError(
+                f"expected finite positions of shape {expected}, got {positions.shape}"
+            )
+        return positions
     clip = load_clip(Path(settings.bvh), fps=30.0)
     positions = clip.positions[first : first + n_frames]
     if first < 0 or positions.shape[0] != n_frames:
@@ -237,12 +270,7 @@ def _figure(settings: RenderSettings) -> _Figure:
             f"expected {n_frames} frames from frame {first} of {settings.bvh}, "
             f"got {positions.shape[0]} of {clip.n_frames}"
         )
-    pelvis = positions[:, CANONICAL_JOINTS.index("pelvis")]
-    world = positions - np.array([*pelvis.mean(axis=0)[:2], 0.0])  # (F, 19, 3)
-    parents = CANONICAL_PARENTS
-    drawn = settings.body or settings.style == "realistic"
-    bones = [(j, int(p)) for j, p in enumerate(parents) if p >= 0] if drawn else []
-    return _Figure(world, bones)
+    return positions
 
 
 def _figure_objects(scene, figure: _Figure, settings: RenderSettings, made: list) -> _FigureObjects:
