@@ -191,6 +191,7 @@ def train_detector(
     scales: tuple[float, ...] = (1.0,),
     metadata: dict | None = None,
     log: Callable[[str], None] = lambda _: None,
+    rescale: np.ndarray | None = None,
 ) -> DetectorModel:
     """Train the forest and the binaries on annotated images.
 
@@ -204,6 +205,8 @@ def train_detector(
         the binaries learn from scale 1 only.
     metadata : stored with the model.
     log : progress lines.
+    rescale : (n,) bool, the images ``scales`` applies to (default: all); the others (e.g.
+        rendered images, whose people already come in many sizes) are learnt at scale 1 only.
     """
     images = list(images)
     joints = np.asarray(joints, np.float64)
@@ -213,23 +216,28 @@ def train_detector(
             f"expected n images, joints (n, 14, 2) and visible (n, 14), got {len(images)}, "
             f"{joints.shape} and {visible.shape}"
         )
+    rescale = np.ones(len(images), bool) if rescale is None else np.asarray(rescale, bool)
+    if rescale.shape != (len(images),):
+        raise InputError(f"expected rescale of shape ({len(images)},), got {rescale.shape}")
     if mirror:
         flipped = [mirrored(im, jt, vi) for im, jt, vi in zip(images, joints, visible, strict=True)]
         images = images + [f[0] for f in flipped]
         joints = np.concatenate([joints, np.stack([f[1] for f in flipped])])
         visible = np.concatenate([visible, np.stack([f[2] for f in flipped])])
+        rescale = np.concatenate([rescale, rescale])
     tree = fit_binaries(joints, visible, settings, seed)
-    forest_images, forest_joints = list(images), [joints]
+    forest_images, forest_joints, forest_visible = list(images), [joints], [visible]
+    chosen = np.flatnonzero(rescale)
     for scale in scales:
-        if scale != 1.0:
-            moved = [rescaled(im, jt, scale) for im, jt in zip(images, joints, strict=True)]
+        if scale != 1.0 and len(chosen):
+            moved = [rescaled(images[i], joints[i], scale) for i in chosen]
             forest_images += [m[0] for m in moved]
             forest_joints.append(np.stack([m[1] for m in moved]))
-    repeat = len(forest_joints)
+            forest_visible.append(visible[chosen])
     forest = fit_forest(
         forest_images,
         np.concatenate(forest_joints),
-        np.concatenate([visible] * repeat),
+        np.concatenate(forest_visible),
         settings,
         seed,
         log,

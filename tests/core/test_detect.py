@@ -160,6 +160,35 @@ def test_a_trained_model_saves_and_loads_without_pickle(tmp_path):
     assert first.heatmaps.shape == (14, 96 // 4 + 12, 112 // 4 + 12)
 
 
+def _same_model(a, b) -> bool:
+    return all(
+        np.array_equal(getattr(a.forest, f), getattr(b.forest, f))
+        for f in ("kind", "channel", "offset", "threshold", "left", "leaf", "value", "roots")
+    ) and np.array_equal(a.tree.means, b.tree.means)
+
+
+def test_rescale_leaves_the_unmarked_images_at_scale_one():
+    """Rendered images are learnt at scale 1 only: marking every image as not rescaled gives the
+    model of scale 1 alone, marking all of them the default's, marking some a third model."""
+    rng = np.random.default_rng(4)
+    images, joints, visible = _tiny_training_set(rng)
+    tree = TreeSettings(max_depth=4, min_leaf=5, n_probes=6)
+    settings = DetectSettings(
+        n_trees=1, sample_fraction=0.5, anywhere=20, on_person=10, tree=tree, n_components=1,
+        min_side=32, min_confidence=0.0,
+    )  # fmt: skip
+    fit = lambda scales, rescale=None: train_detector(  # noqa: E731
+        images, joints, visible, settings, seed=2, scales=scales, rescale=rescale
+    )
+    alone, both = fit((1.0,)), fit((1.0, 1.5))
+    assert _same_model(fit((1.0, 1.5), np.zeros(4, bool)), alone)
+    assert _same_model(fit((1.0, 1.5), np.ones(4, bool)), both)
+    some = fit((1.0, 1.5), np.array([True, False, True, False]))
+    assert not _same_model(some, alone) and not _same_model(some, both)
+    with pytest.raises(InputError, match=r"expected rescale of shape \(4,\), got \(3,\)"):
+        fit((1.0,), np.ones(3, bool))
+
+
 @needs_lsp
 def test_the_shipped_model_is_small_and_states_its_split():
     assert SHIPPED.stat().st_size < 10e6
