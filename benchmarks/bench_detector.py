@@ -3,7 +3,7 @@
 Prints a markdown table; asserts nothing::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_detector.py [--model PATH]
-        [--data ../shared/data/images2d/lsp_subset] [--limit N]
+        [--data ../shared/data/images2d/lsp_subset] [--limit N] [--rendered DIR ...]
 
 The held-out images are the model's ``held_out_indices`` (metadata written by
 scripts/train_detector.py), never trained on. PCK@0.2: an annotated joint is correct when the
@@ -16,6 +16,9 @@ shoulder to left hip when those are not both annotated); images with neither are
   over its longer side) placed at the image's centre, scaled by its longer side;
 - ``mean pose, true box``: the mean training pose (relative to the box of its annotated joints,
   over the box's longer side) placed in the annotated box of the test image (an oracle box).
+
+``--rendered`` adds a row per folder of rendered images (scripts/render_detector_training.py,
+e.g. validation renders of training clips never trained on): the detector's PCK@0.2 on them.
 """
 
 import argparse
@@ -65,11 +68,30 @@ def mean_pose_baselines(lsp: LspSet, train, test, sizes) -> dict[str, np.ndarray
     }
 
 
+def rendered_row(folder: Path, model) -> str:
+    """The table row of the detector's PCK@0.2 on a folder of rendered images."""
+    with np.load(folder / "joints.npz", allow_pickle=False) as z:
+        joints, visible = z["joints"], z["visible"]
+    predicted = []
+    for i in range(len(joints)):
+        try:
+            predicted.append(detect_joints(folder / "images" / f"r{i:05d}.jpg", model).positions)
+        except InputError:
+            predicted.append(np.full((14, 2), np.nan))  # counted as wrong
+    predicted = np.stack(predicted)
+    correct, per_joint = pck(predicted, joints, visible)
+    error = np.linalg.norm(predicted - joints, axis=2)[~np.isnan(correct)]
+    cells = " | ".join(f"{100 * p:.1f}" for p in per_joint)
+    name = f"detector on {folder.name} ({len(joints)} rendered)"
+    return f"| {name} | {cells} | **{100 * per_joint.mean():.1f}** | {np.nanmean(error):.0f} |"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", type=Path, default=SHIPPED)
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--limit", type=int, default=0, help="first N held-out images only")
+    parser.add_argument("--rendered", type=Path, nargs="*", default=[])
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
@@ -122,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         error = np.linalg.norm(predicted - joints, axis=2)[~np.isnan(correct)]
         cells = " | ".join(f"{100 * p:.1f}" for p in per_joint)
         print(f"| {name} | {cells} | **{100 * per_joint.mean():.1f}** | {np.nanmean(error):.0f} |")
+    for folder in args.rendered:
+        print(rendered_row(folder, model))
     print(f"\n(joints: {', '.join(LSP_JOINTS)}; mean = mean of the 14 joints' PCK; px error =")
     print(" mean distance of the counted joints, rejected images left out)")
     return 0

@@ -10,10 +10,12 @@ the detected joints). rec_err (Procrustes, largest joint error / pelvis-neck) an
 against the rendered skeleton, the detector's PCK@0.2 on the renders, wall seconds per stage::
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 /tmp/venvs/py313/bin/python benchmarks/bench_pixels.py \\
-        --kb out/kb_robust [--out out/bench_pixels] [--json out/pixels.json]
+        --kb out/kb_robust [--out out/bench_pixels] [--json out/pixels.json] [--model PATH]
 
 The knowledge base must leave out the clips rendered (``out/kb_robust`` excludes 02_01, 09_03,
-13_11; benchmarks/IMAGE_RESULTS.md).
+13_11; benchmarks/IMAGE_RESULTS.md). ``--model`` is the detector (default: the shipped one).
+The PCK is against the rendered canonical joints (the head: the canonical head joint, which the
+detector's LSP head top stands in for).
 """
 
 import argparse
@@ -74,12 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kb", type=Path, required=True)
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "bench_pixels")
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--model", type=Path, default=None, help="detector (default: shipped)")
     args = parser.parse_args(argv)
     install_addon()
     import cv2
 
     from core.body.canonical import CANONICAL_JOINTS
     from core.detect.joints import detect_canonical
+    from core.detect.model import load_model
     from core.errors import InputError
     from core.evaluation.corruption import baseline_pose
     from core.evaluation.metrics import rec_err
@@ -90,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cv2.setNumThreads(1)
     images = rendered(args.out)
+    model = load_model(args.model)
     kb = load_knowledge_base(args.kb)
     f14 = kb.feature_joints["F14"]
     config = load_robust_image_config()
@@ -103,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         true3d = im["positions"] - im["positions"][0]
         t = time.perf_counter()
         try:
-            found = detect_canonical(image)
+            found = detect_canonical(image, model=model)
         except InputError as error:
             print(f"{im['name']}: {error}")
             continue
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         robust = solve_image_robust(kb, up, names, found.relative)
         secs["robust solve"].append(time.perf_counter() - t)
         t = time.perf_counter()
-        redet = solve_image_redetected(kb, found, config=again)
+        redet = solve_image_redetected(kb, found, config=again, model=model)
         secs["re-detect + solve II"].append(time.perf_counter() - t - redet.poses[0].seconds)
         clicked = solve_image_robust(kb, truth_up, names)
         base = baseline_pose(kb, up[[names.index(n) for n in f14]], f14)
@@ -135,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         torso = np.linalg.norm(tp[names.index("left_shoulder")] - tp[names.index("right_hip")])
         for k, d in enumerate(redet.detections):
             pck.append((k, np.linalg.norm(d.positions - tp, axis=1) <= 0.2 * torso))
+    print(f"detector {args.model or 'shipped'}")
     print(
         f"{len(images)} rendered images ({SIZE[0]} x {SIZE[1]}, clips {list(CLIPS)}, azimuths "
         f"{AZIMUTHS}, elevation {ELEVATION}); load average {os.getloadavg()[0]:.1f}"
