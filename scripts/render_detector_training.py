@@ -3,17 +3,21 @@ knowledge base's training clips, under random cameras, colours and backgrounds::
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 .venv/bin/python scripts/render_detector_training.py
         [--out out/detector_renders] [--count 1000] [--seed 0] [--backgrounds 0:300]
-        [--mocap ../shared/data/cmu_bvh ...]
+        [--background-people avoid|keep] [--mocap ../shared/data/cmu_bvh ...]
 
 Each image is one MoCap frame drawn in the demo renderer's ``realistic`` style
 (``pose_from_video.demo_render``: capsule mannequin, perspective camera; needs the bpy module)
-with a random azimuth (0-360 degrees), elevation (-5 to 35) and camera distance (3-8 m), random
-clothes, skin, shoe and floor colours (a quarter of the images keep the renderer's own colours),
-a floor in half of them; rendered with a transparent film and composited, resized so that its
-farthest two joints are 80-200 pixels apart (log-uniform; LSP's people: 63-174, median 117) and
-turned by up to 15 degrees, at a random place of a canvas 1.2-2.4 times that size, over a random
-crop of an LSP training image (``--backgrounds``, never a held-out one) or, in a quarter of the
-images, a plain colour; saved as a JPEG of quality 60-95, as LSP's photos are.
+with a random azimuth (0-360 degrees), elevation (-5 to 35; 2 to 35 above a floor) and camera
+distance (3-8 m); random clothes, skin, shoe and floor colours (a quarter of the images keep the
+renderer's own colours, and its floor), a floor in half of the others; rendered with a
+transparent film and composited: resized so that its farthest two joints are 80-200 pixels
+apart (log-uniform; LSP's people: 63-174, median 117), turned by up to 15 degrees (not with a
+floor), at a random place of a canvas 1.2-2.4 times that size (cut to the render where a floor
+reaches its border), over a random crop of an LSP training image (``--backgrounds``, never a
+held-out one; by default only beside, above or below its annotated person,
+``--background-people avoid``: a real person in the background is a negative example for the
+forest) or, in a quarter of the images (and where no such strip is 32 px wide), a plain colour;
+saved as a JPEG of quality 60-95, as LSP's photos are.
 
 The poses: every clip of the knowledge base's MoCap folders except the six validation and test
 clips the knowledge bases leave out (``HELD_OUT``) and every clip of the CMU subjects 02, 09 and
@@ -131,24 +135,41 @@ def draw_shot(rng: np.random.Generator, pool: dict, n_backgrounds: int) -> dict:
     }
 
 
-def background(shot: dict, size: tuple[int, int], images: list[Path]) -> np.ndarray:
-    """(h, w, 3) uint8 BGR: a random crop (at least 40 % of each side) of an LSP training image
-    resized to ``size`` (w, h), or a plain colour."""
+def free_region(size: tuple[int, int], person) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1) of an image of ``size`` (w, h): the whole image without a ``person``
+    box (None), else the largest strip beside, above or below the box (None if its shorter
+    side is under 32 px)."""
+    iw, ih = size
+    if person is None:
+        return (0, 0, iw, ih)
+    bx0, by0, bx1, by1 = (int(v) for v in np.clip(person, 0, [iw, ih, iw, ih]))
+    strips = [(0, 0, bx0, ih), (bx1, 0, iw, ih), (0, 0, iw, by0), (0, by1, iw, ih)]
+    best = max(strips, key=lambda r: (r[2] - r[0]) * (r[3] - r[1]))
+    return best if min(best[2] - best[0], best[3] - best[1]) >= 32 else None
+
+
+def background(shot: dict, size: tuple[int, int], images: list) -> np.ndarray:
+    """(h, w, 3) uint8 BGR: a random crop (at least 40 % of each side) of an LSP training
+    image's region without its annotated person (``free_region``) resized to ``size`` (w, h),
+    or a plain colour."""
     w, h = size
-    if shot["plain"]:
+    path, person = images[shot["background"]]
+    image = None if shot["plain"] else cv2.imread(str(path), cv2.IMREAD_COLOR)
+    region = None if image is None else free_region(image.shape[1::-1], person)
+    if region is None:
         return np.broadcast_to(shot["colour"].astype(np.uint8), (h, w, 3)).copy()
-    image = cv2.imread(str(images[shot["background"]]), cv2.IMREAD_COLOR)
-    ih, iw = image.shape[:2]
+    rx0, ry0, rx1, ry1 = region
+    iw, ih = rx1 - rx0, ry1 - ry0
     a, b, c, d = shot["crop"]
     cw, ch = max(8, round(iw * (0.4 + 0.6 * a))), max(8, round(ih * (0.4 + 0.6 * b)))
-    x0, y0 = round((iw - cw) * c), round((ih - ch) * d)
+    x0, y0 = rx0 + round((iw - cw) * c), ry0 + round((ih - ch) * d)
     crop = image[y0 : y0 + ch, x0 : x0 + cw]
     if shot["flip_background"]:
         crop = cv2.flip(crop, 1)
     return cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA if cw > w else cv2.INTER_LINEAR)
 
 
-def composite(rgba: np.ndarray, joints: np.ndarray, shot: dict, images: list[Path]):
+def composite(rgba: np.ndarray, joints: np.ndarray, shot: dict, images: list):
     """The rendered figure (h, w, 4 uint8 BGRA, straight alpha) resized, turned and placed on
     its background; its joints (14, 2) moved with it.
 
@@ -242,6 +263,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--backgrounds", default="0:300", help="LSP training images, start:stop")
     parser.add_argument("--mocap", type=Path, nargs="+", default=MOCAP)
+    parser.add_argument(
+        "--background-people",
+        choices=("avoid", "keep"),
+        default="avoid",
+        help="crop backgrounds beside the LSP image's annotated person (avoid) or anywhere",
+    )
     args = parser.parse_args(argv)
     start, stop = (int(v) for v in args.backgrounds.split(":"))
     if not 0 <= start < stop <= 300:
@@ -256,7 +283,14 @@ def main(argv: list[str] | None = None) -> int:
     pool = pose_pool(args.mocap)
     print(f"{len(pool)} training clip ids, {sum(len(v) for v in pool.values())} files, "
           f"loaded in {time.perf_counter() - t0:.0f} s", flush=True)  # fmt: skip
-    images = list(read_lsp(LSP).images[start:stop])
+    lsp = read_lsp(LSP)
+    images = []
+    for i in range(start, stop):
+        seen = lsp.joints[i][lsp.visible[i]]
+        low, high = seen.min(axis=0), seen.max(axis=0)
+        grow = 0.25 * (high - low) + 10.0  # the limbs' and head's flesh beyond the joints
+        person = np.concatenate([low - grow, high + grow])
+        images.append((lsp.images[i], person if args.background_people == "avoid" else None))
     rng = np.random.default_rng(args.seed)
     shots = [draw_shot(rng, pool, len(images)) for _ in range(args.count)]
     folder = args.out / "images"
@@ -284,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "count": args.count,
         "backgrounds": f"LSP images {start}..{stop - 1} (0-based)",
+        "background_people": args.background_people,
         "excluded_clips": list(HELD_OUT),
         "clip_ids": len(pool),
         "render_size": list(RENDER_SIZE),
