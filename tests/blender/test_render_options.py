@@ -53,7 +53,7 @@ def test_transparent_film_without_floor_in_a_palette(from_clip, positions, tmp_p
     assert (rgba[:4, :, 3] == 0).all() and (rgba[-4:, :, 3] == 0).all()
     x, y = np.rint(video.skeleton_points[0, CANONICAL_JOINTS.index("chest")]).astype(int)
     b, g, r, a = rgba[y, x].astype(int)
-    assert a == 255 and r > g + 40 and r > b + 40  # the clothes are red, not the default blue
+    assert a >= 250 and r > g + 40 and r > b + 40  # opaque (254 on Blender 4.5); red clothes
     opaque = cv2.imread(str(from_clip.first_frame))
     assert opaque[y, x, 0] > opaque[y, x, 2]  # the default clothes: blue over red
 
