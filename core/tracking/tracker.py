@@ -6,7 +6,9 @@ Per frame t and tracked joint j:
 1. the high-level prior: the neighbours retrieved for frame t - 1 (``core.solve.online``: kNN +
    OLNG over the knowledge base, the same retrieval as the video solve) played one clip frame on
    and projected with the current camera: a Gaussian (mu, Omega) per joint
-   (``prior.joint_gaussians``);
+   (``prior.joint_gaussians``), moved in the image so that the anchor joint's mean (the head)
+   lies where the optical flow carries that joint's last point (the camera's image translation
+   from the most reliable evidence, not from the root's extrapolated velocity);
 2. low-level candidates (``detectors``): MSER and colour-MSER regions that look like the joint's
    dictionary of features, SIFT/ORB matches against that dictionary, and the optical flow of the
    joint's previous pixel;
@@ -77,6 +79,11 @@ class TrackerConfig:
     agree : a lost joint is picked up by a candidate that a second sighting within this
         distance confirms (the last frame's best moved with the prior, or another detector).
     offset_rate : step of a joint's region-to-joint offset towards a confident blended point.
+    anchor : the joint whose optical flow places the prior in the image each frame (the head:
+        a large skin blob that flow follows to a pixel or two); "" or a joint not tracked: the
+        prior stays where the online camera's root and velocity put it.
+    anchor_fb : the anchor's largest forward-backward flow error, pixels (a frame with a worse
+        flow is not anchored).
     """
 
     blend: tuple[float, float] = SEED_BLEND
@@ -93,6 +100,8 @@ class TrackerConfig:
     blob_radius: float = 0.04
     agree: float = 0.05
     offset_rate: float = 0.2
+    anchor: str = "head"
+    anchor_fb: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,6 +205,7 @@ class _Tracker:
         # per lost joint, its best unconfirmed candidate of the last frame (re-acquisition)
         self.pending: list[np.ndarray | None] = [None] * n
         self.last_mean = np.array(start)
+        self.anchor = names.index(config.anchor) if config.anchor in names else None
 
     def step(self, images: FrameImages) -> None:
         cfg = self.config
@@ -204,6 +214,7 @@ class _Tracker:
         mean, cov = joint_gaussians(predicted.points, predicted.weights, cfg.min_sigma * scale)
         last = self.points[-1]
         flowed, fb = flow(self.previous, images, last)
+        mean = mean + self._anchor_shift(mean, flowed, fb)
         n = len(self.names)
         scored = []
         for j in range(n):
@@ -242,6 +253,17 @@ class _Tracker:
         self.prior.append(prior)
         self.source.append(source)
         self.previous = images
+
+    def _anchor_shift(self, mean: np.ndarray, flowed: np.ndarray, fb: np.ndarray) -> np.ndarray:
+        """(2,) the image shift that puts the anchor joint's prior mean on its optical flow;
+        zero without an anchor or a good flow of it. The projected neighbours' root comes from
+        a camera fitted to every detection and moved on at its velocity: once detections go
+        wrong it runs away with them (on the run the whole prior left the figure), while the
+        anchor's flow does not read the prior at all."""
+        a = self.anchor
+        if a is None or not (np.isfinite(fb[a]) and fb[a] <= self.config.anchor_fb):
+            return np.zeros(2)
+        return flowed[a] - mean[a]
 
     def _agreeing(self, j, scored, mean, scale):
         """A lost joint's acceptable candidates that a second sighting confirms: the best
