@@ -66,9 +66,9 @@ def test_realistic_render_has_no_markers_and_a_perspective_truth(video):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-17 (blob-exclusive, confirmed re-acquisition): the ankle is lost "
-    "at the crossing and picked up on the frame the legs part, but 27 px (12 % of body height) "
-    "off: its prior is itself 25-33 px off from 8 frames before the crossing (the loop)",
+    reason="measured 2026-12-18 (prior anchored on the head's flow): the far ankle is tracked to "
+    "0-4 px up to the crossing, lost there (frame 10) and picked up on the frame the legs part "
+    "(12), but 11.3 px (5.2 % of body height) off: its prior drifts 2 -> 14.5 px while it is lost",
 )
 def test_a_lost_ankle_is_reacquired_after_the_legs_uncross(video, tracked):
     """Side view: the far ankle is hidden when the legs cross; the tracker reports it lost (NaN,
