@@ -65,6 +65,7 @@ class TrackerConfig:
     scale of each frame).
 
     blend : eq. 5.3's (w1 detected, w2 projected).
+    reacquire_blend : the same for a joint picked up again on the frame after it was lost.
     min_sigma : floor of the prior's spread per axis.
     gate_sigma : a candidate farther than this many prior sigmas (Mahalanobis) is rejected.
     window : half-size of a joint's search window in prior sigmas, within [min_window,
@@ -100,6 +101,7 @@ class TrackerConfig:
     blob_radius: float = 0.04
     agree: float = 0.05
     offset_rate: float = 0.2
+    reacquire_blend: tuple[float, float] = (1.0, 0.0)
     anchor: str = "head"
     anchor_fb: float = 1.0
 
@@ -239,7 +241,10 @@ class _Tracker:
             if pick is None:
                 continue
             cand, d2, _ = pick
-            points[j] = blend(cand.position, prior[j], cfg.blend)
+            # a joint picked up again after a loss is written at its detection: the prior it
+            # kept while lost was carried without evidence (``reacquire_blend``)
+            weights = cfg.reacquire_blend if np.isnan(last[j, 0]) else cfg.blend
+            points[j] = blend(cand.position, prior[j], weights)
             conf[j] = cand.appearance * np.exp(-0.5 * d2 / cfg.gate_sigma**2)
             source[j] = cand.source
             if conf[j] >= cfg.learn and cand.source in ("mser", "colour_mser"):

@@ -64,15 +64,10 @@ def test_realistic_render_has_no_markers_and_a_perspective_truth(video):
     assert video.style == "realistic"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-18 (prior anchored on the head's flow): the far ankle is tracked to "
-    "0-4 px up to the crossing, lost there (frame 10) and picked up on the frame the legs part "
-    "(12), but 11.3 px (5.2 % of body height) off: its prior drifts 2 -> 14.5 px while it is lost",
-)
 def test_a_lost_ankle_is_reacquired_after_the_legs_uncross(video, tracked):
     """Side view: the far ankle is hidden when the legs cross; the tracker reports it lost (NaN,
-    never the prior) and picks it up again within a few frames of the legs parting."""
+    never the prior) and picks it up again within a few frames of the legs parting, within 5 %
+    of the body height (written at its detection: the prior it kept while lost is stale)."""
     names = video.joint_names
     h = _body_height_px(video)
     err = np.linalg.norm(tracked.points - video.points, axis=-1)
