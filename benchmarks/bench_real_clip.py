@@ -106,7 +106,7 @@ def blender_tracks(first: Path, reference: Tracks) -> Tracks:
     clip = load_movie_clip(SimpleNamespace(first_frame=first, fps=reference.fps))
     bridge.add_joint_tracks(clip, F5, 0, reference.select(F5).points[0])
     bpy.context.scene.frame_set(1)
-    bpy.ops.pose_from_video.track(backwards=False)
+    bpy.ops.pose_from_video.track(backwards=False, method="BLENDER")
     return bridge.tracks_from_clip(clip, F5, fps=reference.fps)
 
 

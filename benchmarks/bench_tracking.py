@@ -140,7 +140,7 @@ def blender_tracks(video, registered: list):
     clip = load_movie_clip(video)
     bridge.add_joint_tracks(clip, F5, 0, video.points[0])
     bpy.context.scene.frame_set(1)
-    bpy.ops.pose_from_video.track(backwards=False)
+    bpy.ops.pose_from_video.track(backwards=False, method="BLENDER")
     return bridge.tracks_from_clip(clip, F5, fps=video.fps)
 
 

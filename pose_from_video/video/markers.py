@@ -207,25 +207,28 @@ class POSE_FROM_VIDEO_OT_track(bpy.types.Operator):
 
     def _prior(self, context, how: str):
         """Hand over to the pose-prior tracker's job operator (forwards only); None unless that
-        is the method."""
-        if not self.properties.is_property_set("method"):
+        is the method. Taken from the scene setting (the default), a method the clip cannot use
+        falls back to Blender's tracker with an info line: quadruped markers, tracking
+        backwards, or a frame without every joint marker; asked for by name, it is an error."""
+        explicit = self.properties.is_property_set("method")
+        if not explicit:
             self.method = context.scene.pose_from_video.tracking_method
         if self.method != "PRIOR":
             return None
-        marker_set = marker_sets.clip_marker_set(clip_from_context(context))
-        if marker_set != marker_sets.HUMAN:
-            self.report(
-                {"ERROR"},
-                f"The pose-prior tracker is for human joint markers only (its prior is the human "
-                f"knowledge base), got {marker_set} markers: use Blender's tracker",
-            )
-            return {"CANCELLED"}
+        clip = clip_from_context(context)
         backwards = self.backwards
         if not self.properties.is_property_set("backwards"):
             backwards = context.scene.pose_from_video.track_backwards
-        if backwards:
-            self.report({"ERROR"}, "The pose-prior tracker tracks forwards only")
+        # asked for by name, a clip it cannot track is an error (the missing markers of the
+        # start frame: the job operator's); from the scene setting, Blender's tracker takes over
+        problem = _prior_problem(clip, context.scene.frame_current, backwards, not explicit)
+        if problem is not None and explicit:
+            self.report({"ERROR"}, problem)
             return {"CANCELLED"}
+        if problem is not None:
+            self.report({"INFO"}, f"Blender's tracker: {problem[0].lower()}{problem[1:]}")
+            self.method = "BLENDER"
+            return None
         result = bpy.ops.pose_from_video.track_prior(how)
         return {"FINISHED"} if result & {"FINISHED", "RUNNING_MODAL"} else {"CANCELLED"}
 
@@ -437,3 +440,28 @@ CLASSES = (
     POSE_FROM_VIDEO_OT_mark_keyframe,
     POSE_FROM_VIDEO_OT_next_residual_frame,
 )
+
+
+def _prior_problem(
+    clip: bpy.types.MovieClip, scene_frame: int, backwards: bool, markers: bool
+) -> str | None:
+    """Why the pose-prior tracker cannot track ``clip`` from ``scene_frame``, or None; the start
+    frame's markers are looked at only with ``markers``."""
+    marker_set = marker_sets.clip_marker_set(clip)
+    if marker_set != marker_sets.HUMAN:
+        return (
+            f"The pose-prior tracker is for human joint markers only (its prior is the human "
+            f"knowledge base), got {marker_set} markers: use Blender's tracker"
+        )
+    if backwards:
+        return "The pose-prior tracker tracks forwards only"
+    if not markers:
+        return None
+    frame = bridge.clip_frame_index(clip, scene_frame)
+    points = bridge.tracks_from_clip(clip, tuple(bridge.joint_tracks(clip))).points
+    if not 0 <= frame < len(points) or not np.isfinite(points[frame]).all():
+        return (
+            f"The pose-prior tracker starts from a frame with every joint marker placed, "
+            f"frame {scene_frame} has not"
+        )
+    return None

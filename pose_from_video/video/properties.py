@@ -92,9 +92,10 @@ class PoseFromVideoSettings(bpy.types.PropertyGroup):
     )
     tracking_method: EnumProperty(
         name="Method",
-        description="How Track Joint Markers follows the markers",
+        description="How Track Joint Markers follows the markers (the pose-prior tracker, "
+        "where it can: human markers, forwards, every marker placed; else Blender's tracker)",
         items=TRACKING_METHODS,
-        default="BLENDER",
+        default="PRIOR",
     )
     track_backwards: BoolProperty(
         name="Backwards",

@@ -107,7 +107,8 @@ def test_track_operator_with_the_prior_keys_weights_and_retracks_after_a_key_fra
         scene.pose_from_video.k = 256
         clip = load_movie_clip(video)
         bridge.add_joint_tracks(clip, video.joint_names, 0, video.points[0])
-        scene.pose_from_video.tracking_method = "PRIOR"
+        # the pose-prior tracker is the default method: Track Joint Markers runs it
+        assert scene.pose_from_video.tracking_method == "PRIOR"
         scene.frame_set(1)
         assert bpy.ops.pose_from_video.track() == {"FINISHED"}
         tracks = bridge.tracks_from_clip(clip, video.joint_names, fps=video.fps)

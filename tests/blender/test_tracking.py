@@ -80,7 +80,7 @@ def test_tracking_forwards_follows_the_spheres_and_loses_the_hidden_one(register
     space.clip = clip
     scene.frame_set(1)
     with bpy.context.temp_override(window=window, area=area, region=region, space_data=space):
-        assert bpy.ops.pose_from_video.track(backwards=False) == {"FINISHED"}
+        assert bpy.ops.pose_from_video.track(backwards=False, method="BLENDER") == {"FINISHED"}
     assert scene.frame_current > 1
 
     tracks = bridge.tracks_from_clip(clip, video.joint_names, fps=video.fps)
@@ -118,6 +118,8 @@ def test_tracking_backwards_without_an_open_clip_editor(registered, video):
     areas = [a.type for a in bpy.context.window_manager.windows[0].screen.areas]
     scene.pose_from_video.track_backwards = True
     scene.frame_set(N_FRAMES)
+    # the default method, the pose-prior tracker, runs forwards only: Blender's tracker takes over
+    assert scene.pose_from_video.tracking_method == "PRIOR"
     assert bpy.ops.pose_from_video.track("INVOKE_DEFAULT") == {"FINISHED"}  # runs in place
     assert [a.type for a in bpy.context.window_manager.windows[0].screen.areas] == areas
     assert scene.frame_current == 1
@@ -125,3 +127,33 @@ def test_tracking_backwards_without_an_open_clip_editor(registered, video):
     tracks = bridge.tracks_from_clip(clip, tuple(visible), fps=video.fps)
     good = _errors(tracks, video) < 2.0
     assert good.mean() >= 0.8, f"{good.mean():.0%} of marker-frames within 2 px"
+
+
+def test_the_default_tracker_hands_a_start_frame_without_every_marker_to_blenders(
+    registered, video
+):
+    """The pose-prior tracker (the default method) needs every joint marker on the start frame;
+    with one muted there, Track Joint Markers tracks with Blender's tracker instead of failing."""
+    import bpy
+
+    from pose_from_video.video import bridge
+
+    scene = bpy.context.scene
+    clip = load_movie_clip(video)
+    bridge.add_joint_tracks(clip, video.joint_names, 0, video.points[0])
+    clip.tracking.tracks["right_ankle"].markers.find_frame(1, exact=True).mute = True
+    scene.pose_from_video.track_backwards = False
+    scene.frame_set(1)
+    assert scene.pose_from_video.tracking_method == "PRIOR"
+    assert bpy.ops.pose_from_video.track("INVOKE_DEFAULT") == {"FINISHED"}
+    assert scene.frame_current == N_FRAMES
+    tracks = bridge.tracks_from_clip(clip, video.joint_names, fps=video.fps)
+    head = video.joint_names.index("head")
+    assert np.isfinite(tracks.points[:, head, 0]).all()  # tracked to the end, by pattern
+    assert np.nanmedian(_errors(tracks, video)[:, head]) < 1.0
+    # and asked for by name, the pose-prior tracker refuses the frame: nothing is tracked
+    scene.frame_set(1)
+    before = len(clip.tracking.tracks["head"].markers)
+    with pytest.raises(RuntimeError, match=r"expected every joint marker placed on frame 1 "):
+        bpy.ops.pose_from_video.track(method="PRIOR")
+    assert len(clip.tracking.tracks["head"].markers) == before
