@@ -77,6 +77,10 @@ class SolverConfig:
     motion_window: int = 0
     motion_step: int = 5
     motion_pool: int = 1024
+    # ... only for tracks whose largest feature set has at most this many joints (F5): with 14
+    # tracked joints the single frame says enough and the windows lose (validation, F14 tracks:
+    # 6.48 cm without them, 6.85 with; benchmarks/REAL_CLIP_RESULTS.md)
+    motion_joints: int = 5
     # Frames retrieved and kept at a time (core/solve/windows.py): memory is bounded by this, not
     # by the clip's length (about 0.2 MiB per frame of it at k = 4096); the result is the same.
     stream_frames: int = 256
@@ -134,6 +138,7 @@ VIDEO_SOLVER_SCHEMA = Table(
         "motion_window": integer(0, 300),
         "motion_step": integer(1, 300),
         "motion_pool": _KEPT,
+        "motion_joints": integer(1, 1000),
         "stream_frames": integer(1, 1_000_000),
     },
     required=("weights",),

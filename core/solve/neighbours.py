@@ -11,7 +11,7 @@ share it).
 """
 
 import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -212,6 +212,15 @@ def check_tracks(kb: KnowledgeBase, tracks: Tracks) -> dict[str, tuple[str, ...]
     return usable
 
 
+def for_tracks(kb: KnowledgeBase, tracks: Tracks, config: SolverConfig) -> SolverConfig:
+    """``config`` as the solve of ``tracks`` uses it: without motion windows when the tracks'
+    largest feature set of the knowledge base has more than ``config.motion_joints`` joints."""
+    if config.motion_window <= 0:
+        return config
+    largest = max(len(j) for j in check_tracks(kb, tracks).values())
+    return config if largest <= config.motion_joints else replace(config, motion_window=0)
+
+
 def retrieve(
     kb: KnowledgeBase, tracks: Tracks, config: SolverConfig, progress=None
 ) -> WeightedNeighbours:
@@ -221,6 +230,7 @@ def retrieve(
     second; raising from it stops the retrieval.
     """
     usable = check_tracks(kb, tracks)
+    config = for_tracks(kb, tracks, config)
     retrievers = {name: retriever_for(kb, name) for name in usable}
     k = min(config.k, min(r.n_rows for r in retrievers.values()))
     points = tracks.image_up()

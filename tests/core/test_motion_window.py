@@ -171,3 +171,35 @@ def test_the_motion_config_is_checked():
     assert VIDEO_SOLVER_SCHEMA.keys["motion_window"].accepts(20)
     assert not VIDEO_SOLVER_SCHEMA.keys["motion_window"].accepts(-1)
     assert not VIDEO_SOLVER_SCHEMA.keys["motion_step"].accepts(0)
+
+
+def test_tracks_of_fourteen_joints_are_solved_without_the_windows():
+    """pfv's windows are for tracks whose largest feature set has at most ``motion_joints``
+    (5) joints: F14 tracks retrieve and solve as with ``motion_window = 0``, F5 tracks of the
+    same clip keep the windows."""
+    from core.evaluation.synthetic import SyntheticConfig, synthesize_tracks
+    from core.ingest.mocap import load_clip
+    from core.solve.neighbours import for_tracks
+    from tests.core.conftest import HELD_OUT, walk_image_kb
+
+    kb = walk_image_kb(("F5", "F14"))
+    clip = load_clip(HELD_OUT, fps=15.0)
+    pfv = load_solver_config("pfv")
+    assert pfv.motion_window == 10 and pfv.motion_joints == 5
+
+    def tracks_of(joints):
+        synth = SyntheticConfig(azimuth_deg=40.0, elevation_deg=15.0, fps=15.0, joints=joints)
+        return synthesize_tracks(clip.positions[1:31], CANONICAL_JOINTS, synth)
+
+    f14, f5 = tracks_of(tuple(kb.feature_joints["F14"])), tracks_of(F5)
+    assert for_tracks(kb, f14, pfv).motion_window == 0
+    assert for_tracks(kb, f5, pfv) == pfv
+    single = replace(pfv, motion_window=0)
+    got, want = retrieve(kb, f14, pfv), retrieve(kb, f14, single)
+    np.testing.assert_array_equal(got.poses, want.poses)
+    np.testing.assert_array_equal(got.weights, want.weights)
+    np.testing.assert_array_equal(
+        solve_motion(kb, f14, pfv).positions, solve_motion(kb, f14, single).positions
+    )
+    # with F5 the windows rerank: other neighbours than the single frame's
+    assert not np.array_equal(retrieve(kb, f5, pfv).poses, retrieve(kb, f5, single).poses)
