@@ -45,16 +45,12 @@ def walk(limbs_kb) -> np.ndarray:
     return normalised_truth(limbs_kb, load_clip(HELD_OUT, fps=15.0))[1:]
 
 
-def _image(pose, az, el, scale=300.0):
-    return f14_image(pose, az, el, scale)
-
-
 FRAMES = (5, 15, 25, 35)
 
 
 def test_clean_input_keeps_every_limb_and_gains_stay_small(limbs_kb, walk):
     for f in FRAMES:
-        x = _image(walk[f], 40.0 + 8 * f, 20.0)
+        x = f14_image(walk[f], 40.0 + 8 * f, 20.0)
         r = solve_image_limbs(limbs_kb, x, F14)
         assert r.outlier_limbs == () and not r.outliers.any()
         assert max(r.gains[0].values()) < 4.0, r.gains[0]
@@ -67,7 +63,7 @@ def test_a_displaced_limb_is_found_and_left_out(limbs_kb, walk):
     errs = {"ch6": [], "limbs": []}
     for f in FRAMES:
         truth = walk[f]
-        x = _image(truth, 40.0 + 8 * f, 20.0)
+        x = f14_image(truth, 40.0 + 8 * f, 20.0)
         bad, which = corrupt_limbs(x, F14, 1, 300.0 * body_height(truth), rng, (0.3, 0.3))
         r = solve_image_limbs(limbs_kb, bad, F14)
         assert r.outlier_limbs == tuple(which), (which, r.gains[0])
@@ -84,7 +80,7 @@ def test_two_displaced_limbs_are_found_together(limbs_kb, walk):
     found = 0
     for f in FRAMES:
         truth = walk[f]
-        x = _image(truth, 100.0 + 8 * f, 25.0)
+        x = f14_image(truth, 100.0 + 8 * f, 25.0)
         bad, which = corrupt_limbs(x, F14, 2, 300.0 * body_height(truth), rng, (0.3, 0.3))
         r = solve_image_limbs(limbs_kb, bad, F14)
         found += set(r.outlier_limbs) == set(which)
@@ -93,7 +89,7 @@ def test_two_displaced_limbs_are_found_together(limbs_kb, walk):
 
 
 def test_gains_of_pairs_and_the_robust_preset(limbs_kb, walk):
-    x = _image(walk[20], 200.0, 30.0)
+    x = f14_image(walk[20], 200.0, 30.0)
     pose = solve_image(limbs_kb, x, F14)
     gains = limb_gains(limbs_kb, pose, x, F14, np.ones(14, bool), LiftSettings(), 2)
     assert len(gains) == 4 + 6 and all(len(k) in (1, 2) for k in gains)
@@ -116,7 +112,7 @@ def test_gains_of_pairs_and_the_robust_preset(limbs_kb, walk):
 
 
 def test_a_knowledge_base_without_the_sets_is_one_clear_error(limbs_kb, walk):
-    x = _image(walk[10], 60.0, 20.0)
+    x = f14_image(walk[10], 60.0, 20.0)
     with pytest.raises(
         InputError, match=r"feature sets of F14 without limbs \(nope14\).*--features"
     ):
@@ -133,7 +129,7 @@ def test_an_unsure_wrong_joint_is_left_out_of_the_retrieval(limbs_kb, walk):
     errs = {"clean": [], "retrieved": [], "left out": []}
     for f in FRAMES:
         truth = walk[f]
-        x = _image(truth, 40.0 + 8 * f, 20.0)
+        x = f14_image(truth, 40.0 + 8 * f, 20.0)
         bad = x.copy()
         bad[wrist] += 0.3 * 300.0 * body_height(truth) * np.array([0.8, -0.6])
         sure = solve_image_limbs(limbs_kb, bad, F14, confidences=conf)

@@ -142,10 +142,6 @@ def walk(robust_kb) -> np.ndarray:
     return normalised_truth(robust_kb, load_clip(HELD_OUT, fps=15.0))[1:]
 
 
-def _image(pose, az, el, scale=300.0):
-    return f14_image(pose, az, el, scale)
-
-
 # the seed's ch. 7.4 (method "sets"); the preset's "limbs" is tests/core/test_limb_outliers.py
 SETS = dataclasses.replace(load_robust_image_config(), method="sets")
 
@@ -155,7 +151,7 @@ def test_robust_recovers_a_corrupted_held_out_frame(robust_kb, walk):
     errs = {"clean": [], "ch6": [], "robust": []}
     for f in (5, 15, 25, 35):
         truth = walk[f]
-        x = _image(truth, 40.0 + 8 * f, 20.0)
+        x = f14_image(truth, 40.0 + 8 * f, 20.0)
         bad, _ = corrupt_limbs(x, F14, 1, 300.0 * body_height(truth), rng, (0.3, 0.3))
         errs["clean"].append(
             rec_err(solve_image_robust(robust_kb, x, F14, config=SETS).normalised, truth)[0]
@@ -174,7 +170,7 @@ def test_robust_recovers_a_corrupted_held_out_frame(robust_kb, walk):
 
 def test_clicks_mixed_with_detections(robust_kb, walk):
     truth = walk[20]
-    x = _image(truth, 100.0, 15.0)
+    x = f14_image(truth, 100.0, 15.0)
     wrong = x.copy()
     wrist, ankle = F14.index("left_wrist"), F14.index("right_ankle")
     wrong[[wrist, ankle]] += np.array([[150.0, 80.0], [-140.0, 60.0]])
@@ -212,7 +208,7 @@ def test_robust_preset_loads():
 
 def test_final_fit_ch6_solves_the_refined_2d(robust_kb, walk):
     truth = walk[25]
-    x = _image(truth, 240.0, 30.0)
+    x = f14_image(truth, 240.0, 30.0)
     bad = x.copy()
     leg = [F14.index(j) for j in LIMBS["right_leg"]]
     bad[leg] += np.array([160.0, 40.0])
@@ -231,7 +227,7 @@ def test_an_unsure_joint_is_not_retrieved_by_the_joint_sets(robust_kb, walk):
     conf = np.ones(14)
     conf[wrist] = 0.05
     truth = walk[20]
-    x = _image(truth, 70.0, 20.0)
+    x = f14_image(truth, 70.0, 20.0)
     x[wrist] += 0.3 * 300.0 * body_height(truth) * np.array([0.8, -0.6])
     assert SETS.retrieval_min_confidence == 0.3
     once = dataclasses.replace(SETS, iterations=1)  # set_scores: the first retrieval's
