@@ -212,12 +212,13 @@ def check_tracks(kb: KnowledgeBase, tracks: Tracks) -> dict[str, tuple[str, ...]
     return usable
 
 
-def for_tracks(kb: KnowledgeBase, tracks: Tracks, config: SolverConfig) -> SolverConfig:
-    """``config`` as the solve of ``tracks`` uses it: without motion windows when the tracks'
-    largest feature set of the knowledge base has more than ``config.motion_joints`` joints."""
+def for_feature_sets(config: SolverConfig, usable: dict[str, tuple[str, ...]]) -> SolverConfig:
+    """``config`` as the solve of tracks with the ``usable`` feature sets ({name: joints}, from
+    :func:`check_tracks`) uses it: without motion windows when the largest of them has more
+    than ``config.motion_joints`` joints."""
     if config.motion_window <= 0:
         return config
-    largest = max(len(j) for j in check_tracks(kb, tracks).values())
+    largest = max(len(j) for j in usable.values())
     return config if largest <= config.motion_joints else replace(config, motion_window=0)
 
 
@@ -230,7 +231,7 @@ def retrieve(
     second; raising from it stops the retrieval.
     """
     usable = check_tracks(kb, tracks)
-    config = for_tracks(kb, tracks, config)
+    config = for_feature_sets(config, usable)
     retrievers = {name: retriever_for(kb, name) for name in usable}
     k = min(config.k, min(r.n_rows for r in retrievers.values()))
     points = tracks.image_up()

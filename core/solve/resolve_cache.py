@@ -39,7 +39,7 @@ from ..knowledge.olng_history import GraphSettings, OLNGHistory, RawAnswers
 from ..knowledge.retrieval import query_tracks
 from .camera import VideoCamera
 from .config import SolverConfig, load_solver_config
-from .neighbours import check_tracks, for_tracks, motion_rows, retriever_for
+from .neighbours import check_tracks, for_feature_sets, motion_rows, retriever_for
 from .result import SolveResult
 from .video import FrameFit, solve_motion
 from .windows import window_frames
@@ -168,9 +168,10 @@ class ResolveCache:
             return "another knowledge base"
         if _clip_key(tracks) != self.clip_key:
             return "other tracks (joints, frames, rate, image size or known poses)"
-        if tuple(check_tracks(kb, tracks)) != self.usable:
+        usable = check_tracks(kb, tracks)
+        if tuple(usable) != self.usable:
             return "other feature sets usable"
-        if _normalised(kb, for_tracks(kb, tracks, config)) != self.config:
+        if _normalised(kb, for_feature_sets(config, usable)) != self.config:
             return "other solver settings"
         if result_digest(result) not in self.fits:
             return "a result it did not make"
@@ -240,8 +241,8 @@ def solve_with_cache(
     """``video.solve_motion(kb, tracks, config, progress)`` and its cache for re-solves (None
     when the clip's history would exceed ``CACHE_BYTES``). The result is the same, bit for bit.
     """
-    config = _normalised(kb, for_tracks(kb, tracks, config or load_solver_config("ch5")))
     usable = check_tracks(kb, tracks)
+    config = _normalised(kb, for_feature_sets(config or load_solver_config("ch5"), usable))
     k = min(config.k, min(retriever_for(kb, name).n_rows for name in usable))
     # motion windows without the OLNG weight the rows by their motion distance, which the
     # history's selection does not: such a solve keeps no cache

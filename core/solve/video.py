@@ -31,7 +31,7 @@ from .neighbours import (
     aligned_rotations,
     check_tracks,
     checked_neighbours,
-    for_tracks,
+    for_feature_sets,
     heading_quat,
     neighbour_accelerations,
 )
@@ -67,7 +67,7 @@ def solve_motion(
     ``history`` records the retrieval, ``started(camera)`` and ``fitted(fit)`` take the camera
     estimate and the frame fit before the gaps are blended.
     """
-    config = for_tracks(kb, tracks, config or load_solver_config("ch5"))
+    config = for_feature_sets(config or load_solver_config("ch5"), check_tracks(kb, tracks))
     rows = kb.n_poses * kb.n_cameras
     config = replace(config, stream_frames=window_frames(config, rows))
     with window_store(tracks.n_frames, config.stream_frames) as store:

@@ -179,7 +179,7 @@ def test_tracks_of_fourteen_joints_are_solved_without_the_windows():
     same clip keep the windows."""
     from core.evaluation.synthetic import SyntheticConfig, synthesize_tracks
     from core.ingest.mocap import load_clip
-    from core.solve.neighbours import for_tracks
+    from core.solve.neighbours import check_tracks, for_feature_sets
     from tests.core.conftest import HELD_OUT, walk_image_kb
 
     kb = walk_image_kb(("F5", "F14"))
@@ -192,8 +192,8 @@ def test_tracks_of_fourteen_joints_are_solved_without_the_windows():
         return synthesize_tracks(clip.positions[1:31], CANONICAL_JOINTS, synth)
 
     f14, f5 = tracks_of(tuple(kb.feature_joints["F14"])), tracks_of(F5)
-    assert for_tracks(kb, f14, pfv).motion_window == 0
-    assert for_tracks(kb, f5, pfv) == pfv
+    assert for_feature_sets(pfv, check_tracks(kb, f14)).motion_window == 0
+    assert for_feature_sets(pfv, check_tracks(kb, f5)) == pfv
     single = replace(pfv, motion_window=0)
     got, want = retrieve(kb, f14, pfv), retrieve(kb, f14, single)
     np.testing.assert_array_equal(got.poses, want.poses)
