@@ -457,11 +457,31 @@ def _prior_problem(
         return "The pose-prior tracker tracks forwards only"
     if not markers:
         return None
-    frame = bridge.clip_frame_index(clip, scene_frame)
-    points = bridge.tracks_from_clip(clip, tuple(bridge.joint_tracks(clip))).points
-    if not 0 <= frame < len(points) or not np.isfinite(points[frame]).all():
-        return (
-            f"The pose-prior tracker starts from a frame with every joint marker placed, "
-            f"frame {scene_frame} has not"
-        )
+    try:
+        start_points(clip, scene_frame)
+    except InputError as e:
+        return str(e)
     return None
+
+
+def start_points(
+    clip: bpy.types.MovieClip, scene_frame: int
+) -> tuple[int, tuple[str, ...], np.ndarray]:
+    """Where the pose-prior tracker starts: the 0-based clip frame of ``scene_frame``, the
+    clip's joint names and their (n, 2) pixels there; InputError unless the frame lies before
+    the clip's last and every joint has an enabled marker on it."""
+    start = bridge.clip_frame_index(clip, scene_frame)
+    if not 0 <= start < int(clip.frame_duration) - 1:
+        raise InputError(
+            f"expected a start frame inside the clip before its last frame, got scene frame "
+            f"{scene_frame}"
+        )
+    names = tuple(bridge.joint_tracks(clip))
+    points = bridge.tracks_from_clip(clip, names).points[start]
+    missing = [nm for nm, p in zip(names, points, strict=True) if not np.isfinite(p).all()]
+    if missing:
+        raise InputError(
+            f"expected every joint marker placed on frame {scene_frame} (the tracker starts "
+            f"there), got none for {missing}"
+        )
+    return start, names, points

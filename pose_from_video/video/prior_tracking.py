@@ -25,7 +25,7 @@ from ...core.tracking.frames import read_frames
 from ...core.tracking.tracker import TrackResult, track_frames
 from ..jobs import JobOperator, Progress, scaled
 from . import bridge, kb, marker_sets, properties
-from .markers import clip_from_context, poll_clip_with_markers
+from .markers import clip_from_context, poll_clip_with_markers, start_points
 
 
 @dataclass
@@ -67,29 +67,14 @@ def prior_track_request(context: bpy.types.Context, clip: bpy.types.MovieClip) -
             f"knowledge base), got {marker_set} markers on clip {clip.name!r}: track them with "
             "Blender's tracker"
         )
-    start = bridge.clip_frame_index(clip, context.scene.frame_current)
-    n = int(clip.frame_duration)
-    if not 0 <= start < n - 1:
-        raise InputError(
-            f"expected a start frame inside the clip before its last frame, got scene frame "
-            f"{context.scene.frame_current}"
-        )
-    names = tuple(bridge.joint_tracks(clip))
-    tracks = bridge.tracks_from_clip(clip, names)
-    points = tracks.points[start]
-    missing = [nm for nm, p in zip(names, points, strict=True) if not np.isfinite(p).all()]
-    if missing:
-        raise InputError(
-            f"expected every joint marker placed on frame {context.scene.frame_current} "
-            f"(the tracker starts there), got none for {missing}"
-        )
+    start, names, points = start_points(clip, context.scene.frame_current)
     bridge.check_clip_file(clip)
     video = Path(bpy.path.abspath(clip.filepath))
     return PriorTrackRequest(
         video=video,
         clip_name=clip.name,
         start=start,
-        stop=n,
+        stop=int(clip.frame_duration),
         joint_names=names,
         points=points,
         config=properties.solver_config_from_settings(context.scene.pose_from_video),
