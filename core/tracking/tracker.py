@@ -218,17 +218,17 @@ class _Tracker:
         flowed, fb = flow(self.previous, images, last)
         mean = mean + self._anchor_shift(mean, flowed, fb)
         n = len(self.names)
+        lost = ~np.isfinite(last).all(axis=1)  # (n,) joints lost on the frame before
         scored = []
         for j in range(n):
-            lost = not np.all(np.isfinite(last[j]))
             cands = self._candidates(j, images, mean[j], cov[j], scale)
-            if not lost and np.isfinite(fb[j]):
+            if not lost[j] and np.isfinite(fb[j]):
                 colour = self.dictionaries[j].colour_score(images.colour_at(flowed[j]))
                 score = cfg.flow_score * colour * np.exp(-0.5 * (fb[j] / 1.0) ** 2)
                 cands.append(Candidate(flowed[j], float(score), "flow"))
-            least = cfg.reacquire if lost else cfg.accept
+            least = cfg.reacquire if lost[j] else cfg.accept
             scored.append(_scored(cands, mean[j], cov[j], cfg, least))
-            if lost:
+            if lost[j]:
                 scored[j] = self._agreeing(j, scored[j], mean[j], scale)
         self.last_mean = mean
         picks = _assign_jointly(scored, cfg.blob_radius * scale)
@@ -243,7 +243,7 @@ class _Tracker:
             cand, d2, _ = pick
             # a joint picked up again after a loss is written at its detection: the prior it
             # kept while lost was carried without evidence (``reacquire_blend``)
-            weights = cfg.reacquire_blend if np.isnan(last[j, 0]) else cfg.blend
+            weights = cfg.reacquire_blend if lost[j] else cfg.blend
             points[j] = blend(cand.position, prior[j], weights)
             conf[j] = cand.appearance * np.exp(-0.5 * d2 / cfg.gate_sigma**2)
             source[j] = cand.source
