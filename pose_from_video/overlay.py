@@ -23,7 +23,7 @@ from gpu_extras.batch import batch_for_shader
 
 from ..core.errors import InputError
 from .image import bridge as image_bridge
-from .video import bridge
+from .video import bridge, result_link
 from .video.marker_sets import segment_pairs
 
 COLOUR = (1.0, 0.55, 0.1, 0.9)
@@ -117,10 +117,12 @@ def _draw() -> None:
         _draw_labels(context, clip)
     except InputError:  # a damaged record: nothing to draw (Pose from Image reports it)
         pass
-    obj = bridge.result_for_clip(context.scene, clip, context.active_object)
+    obj = result_link.result_for_clip(context.scene, clip, context.active_object)
     if obj is None:
         return
-    found = bridge.projection_at(obj, bridge.clip_frame_index(clip, context.scene.frame_current))
+    found = result_link.projection_at(
+        obj, bridge.clip_frame_index(clip, context.scene.frame_current)
+    )
     if found is None:
         return
     segments = skeleton_segments(*found)

@@ -128,12 +128,12 @@ def save_overlay(path: Path, video, frame: int, obj, tracks) -> None:
     import cv2
 
     from pose_from_video import overlay
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
     image = cv2.imread(str(video.frame_path(frame)))
     scale = 2  # drawn at twice the size, so thin lines stay readable
     image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    found = bridge.projection_at(obj, frame)
+    found = result_link.projection_at(obj, frame)
     if found is None:
         raise SystemExit(f"error: the result stores no projection for frame {frame}")
     for a, b in overlay.skeleton_segments(*found):

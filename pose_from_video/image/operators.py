@@ -41,7 +41,7 @@ from ..retarget import bridge as retarget_bridge
 from ..retarget.operators import RetargetRequest, ensure_mapping
 from ..retarget.properties import mapping_kept_on_error
 from ..video import bridge as video_bridge
-from ..video import kb
+from ..video import kb, result_link
 from ..video.markers import clip_from_context, poll_clip
 from . import bridge
 
@@ -340,7 +340,7 @@ class POSE_FROM_VIDEO_OT_pose_from_image(bpy.types.Operator):
                     frame_start=scene.frame_current,
                     meta={"clip": clip.name, "image": True},
                 )
-                video_bridge.link_result(target, clip)
+                result_link.link_result(target, clip)
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -16,7 +16,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ...core.errors import InputError
 from ..retarget import bridge as retarget_bridge
-from . import bridge, marker_sets
+from . import bridge, marker_sets, result_link
 from .properties import TRACKING_METHODS, active_marker_set
 
 
@@ -416,8 +416,8 @@ class POSE_FROM_VIDEO_OT_next_residual_frame(bpy.types.Operator):
     def execute(self, context):
         clip = clip_from_context(context)
         scene = context.scene
-        obj = bridge.result_for_clip(scene, clip, context.active_object)
-        if obj is None or bridge.residuals_of(obj, clip) is None:
+        obj = result_link.result_for_clip(scene, clip, context.active_object)
+        if obj is None or result_link.residuals_of(obj, clip) is None:
             self.report(
                 {"ERROR"},
                 f"Reconstruct first: expected a result armature of clip '{clip.name}' (with its "
@@ -425,7 +425,7 @@ class POSE_FROM_VIDEO_OT_next_residual_frame(bpy.types.Operator):
             )
             return {"CANCELLED"}
         threshold = self.threshold or None
-        frame = bridge.next_large_residual_frame(obj, clip, scene.frame_current, threshold)
+        frame = result_link.next_large_residual_frame(obj, clip, scene.frame_current, threshold)
         if frame is None:
             self.report({"INFO"}, f"No frame of '{obj.name}' has a residual above the threshold")
             return {"CANCELLED"}

@@ -27,7 +27,7 @@ from ...core.quadruped.reconstruction import QuadrupedSolverConfig
 from ...core.quadruped.video import QuadrupedVideoResult, solve_video
 from ..jobs import Progress
 from ..quadruped.armature import MARKERS_KEY, create_marker_armature
-from . import bridge, kb, marker_sets
+from . import bridge, kb, marker_sets, result_link
 
 
 @dataclass
@@ -75,12 +75,12 @@ class QuadrupedSolveRequest:
         obj = create_marker_armature(context, f"PoseFromVideo_{ms.name}", ms, world, frames, meta)
         clip = bpy.data.movieclips.get(self.clip_name)
         if clip is not None:
-            bridge.link_result(obj, clip)
+            result_link.link_result(obj, clip)
         height = self.tracks.image_size[1]
-        bridge.store_projection(
+        result_link.store_projection(
             obj, np.stack([image[..., 0], height - image[..., 1]], axis=-1), ms.markers
         )
-        obj[bridge.RESIDUAL_PROP] = np.nan_to_num(residual, nan=0.0).tolist()
+        obj[result_link.RESIDUAL_PROP] = np.nan_to_num(residual, nan=0.0).tolist()
         return obj
 
     def report(self, obj: bpy.types.Object) -> str:

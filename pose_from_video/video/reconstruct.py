@@ -34,7 +34,7 @@ from ...core.solve.result import SolveResult
 from ...core.solve.video import solve_motion
 from .. import armature, preferences
 from ..jobs import JobOperator, Progress, scaled
-from . import bridge, kb, marker_sets, properties
+from . import bridge, kb, marker_sets, properties, result_link
 from .markers import clip_from_context, poll_clip
 from .quadruped_reconstruct import quadruped_request
 
@@ -116,17 +116,17 @@ class SolveRequest:
         )
         clip = bpy.data.movieclips.get(self.clip_name)
         if clip is not None:
-            bridge.link_result(obj, clip)
+            result_link.link_result(obj, clip)
         # The Clip Editor overlay draws the result over the clip's frames.
-        bridge.store_projection(
-            obj, bridge.projected_px_from_result(result, self.tracks.image_size)
+        result_link.store_projection(
+            obj, result_link.projected_px_from_result(result, self.tracks.image_size)
         )
         return obj
 
 
 def source_clip(obj: bpy.types.Object) -> bpy.types.MovieClip | None:
     """The Movie Clip a result armature was solved from (linked, else by its stored name)."""
-    linked = obj.get(bridge.CLIP_PROP)
+    linked = obj.get(result_link.CLIP_PROP)
     if isinstance(linked, bpy.types.MovieClip):
         return linked
     return bpy.data.movieclips.get(armature.result_summary(obj).get("clip", ""))
@@ -291,7 +291,7 @@ def window_request(context: bpy.types.Context, window: int) -> WindowRequest:
     clip = clip_from_context(context)
     if clip is None:
         raise InputError("expected an open Movie Clip to re-solve, got none")
-    obj = bridge.result_for_clip(context.scene, clip, context.active_object)
+    obj = result_link.result_for_clip(context.scene, clip, context.active_object)
     if obj is None or not armature.is_result_armature(obj):
         raise InputError(
             f"expected a result armature of clip {clip.name!r} (made by Reconstruct Motion), "
@@ -340,7 +340,7 @@ class POSE_FROM_VIDEO_OT_resolve_around_frame(JobOperator, bpy.types.Operator):
         clip = poll_clip(cls, context)
         if clip is None:
             return False
-        if bridge.result_for_clip(context.scene, clip, context.active_object) is None:
+        if result_link.result_for_clip(context.scene, clip, context.active_object) is None:
             cls.poll_message_set("Reconstruct Motion first: the clip has no result armature")
             return False
         return kb.poll_kb(cls, context)
@@ -357,7 +357,9 @@ class POSE_FROM_VIDEO_OT_resolve_around_frame(JobOperator, bpy.types.Operator):
         first, end = window_span(len(result.rotations), request.frame, request.window)
         armature.rekey_result(obj, result, first, end)
         tracks = request.request.tracks
-        bridge.store_projection(obj, bridge.projected_px_from_result(result, tracks.image_size))
+        result_link.store_projection(
+            obj, result_link.projected_px_from_result(result, tracks.image_size)
+        )
         clip = bpy.data.movieclips.get(request.request.clip_name)
         shown = (bridge.scene_frame_of(clip, first), bridge.scene_frame_of(clip, end - 1))
         self.report(

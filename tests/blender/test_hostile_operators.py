@@ -334,9 +334,9 @@ def _hostile_alternative(s):
 
 
 def _resolve_coincident(s):
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
-    bridge.link_result(s.result(), s.clip)
+    result_link.link_result(s.result(), s.clip)
     s.coincident_markers()
     return "resolve", {"preset": "ch4"}
 
@@ -345,9 +345,9 @@ def _around_frame(change):
     """Re-solve Around Frame on a result linked to the clip, after ``change(s)``."""
 
     def setup(s):
-        from pose_from_video.video import bridge
+        from pose_from_video.video import result_link
 
-        bridge.link_result(s.result(), s.clip)
+        result_link.link_result(s.result(), s.clip)
         change(s)
         return "resolve_around_frame", {}
 

@@ -154,7 +154,7 @@ def test_tracks_from_an_untracked_clip_is_an_error(clip):
 def test_next_residual_frame_jumps_and_needs_a_result(clip):
     import bpy
 
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
     scene = bpy.context.scene
     scene.frame_set(1)
@@ -164,10 +164,10 @@ def test_next_residual_frame_jumps_and_needs_a_result(clip):
         bpy.ops.pose_from_video.next_residual_frame()
     obj = bpy.data.objects.new("result", None)
     scene.collection.objects.link(obj)
-    bridge.link_result(obj, clip)
+    result_link.link_result(obj, clip)
     residual = np.full(N_FRAMES, 1.0)
     residual[[4, 9]] = 30.0
-    obj[bridge.RESIDUAL_PROP] = residual.tolist()
+    obj[result_link.RESIDUAL_PROP] = residual.tolist()
     assert bpy.ops.pose_from_video.next_residual_frame(threshold=10.0) == {"FINISHED"}
     assert scene.frame_current == 5
     bpy.ops.pose_from_video.next_residual_frame(threshold=10.0)
@@ -185,7 +185,7 @@ def test_overlay_segments_and_registration(clip):
 
     from core.body.canonical import CANONICAL_JOINTS
     from pose_from_video import overlay
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
     assert overlay.is_registered()  # the package registered it
     overlay.unregister()
@@ -200,12 +200,12 @@ def test_overlay_segments_and_registration(clip):
     projected[3, CANONICAL_JOINTS.index("left_elbow")] = np.nan
     obj = bpy.data.objects.new("result", None)
     bpy.context.scene.collection.objects.link(obj)
-    bridge.link_result(obj, clip)
-    bridge.store_projection(obj, projected)
-    assert bridge.result_for_clip(bpy.context.scene, clip) == obj
-    points, names = bridge.projection_at(obj, 3)
+    result_link.link_result(obj, clip)
+    result_link.store_projection(obj, projected)
+    assert result_link.result_for_clip(bpy.context.scene, clip) == obj
+    points, names = result_link.projection_at(obj, 3)
     np.testing.assert_array_equal(points, projected[3])
-    assert bridge.projection_at(obj, N_FRAMES) is None
+    assert result_link.projection_at(obj, N_FRAMES) is None
     segments = overlay.skeleton_segments(points, names)
     assert segments.shape == (18 - 2, 2, 2)  # 18 bones, minus the two at the left elbow
     pelvis, spine = CANONICAL_JOINTS.index("pelvis"), CANONICAL_JOINTS.index("spine")
@@ -221,13 +221,13 @@ def test_store_projection_checks_its_shape():
     import bpy
 
     from core.errors import InputError
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
     obj = bpy.data.objects.new("result", None)
     with pytest.raises(InputError, match=r"expected projected_px of shape \(n_frames, 19, 2\)"):
-        bridge.store_projection(obj, np.zeros((4, 5, 2)))
-    bridge.store_projection(obj, np.zeros((4, 2, 2)), ("head", "neck"))
-    assert bridge.projection_at(obj, 3)[1] == ("head", "neck")
+        result_link.store_projection(obj, np.zeros((4, 5, 2)))
+    result_link.store_projection(obj, np.zeros((4, 2, 2)), ("head", "neck"))
+    assert result_link.projection_at(obj, 3)[1] == ("head", "neck")
 
 
 def test_clip_panel_is_registered_and_its_buttons_exist(registered):

@@ -149,7 +149,7 @@ def test_reconstruct_a_dog_clip_makes_a_new_marker_armature(
         marker_positions_from_armature,
         stored_marker_positions,
     )
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
     settings.kb_path = str(dog_kb)
     clip = dog_clip(tmp_path / "frames", dog_tracks(names=F5))
@@ -171,13 +171,13 @@ def test_reconstruct_a_dog_clip_makes_a_new_marker_armature(
     paw = got[:, dog.markers.index("left_front_paw")]
     assert np.ptp(paw, axis=0).max() > 0.15  # m (0.39: in place, normalised tracks)
     # The overlay: the clip's result, its markers joined by the dog's 16 bones, near the tracks.
-    assert bridge.result_for_clip(bpy.context.scene, clip) == obj
-    points, names = bridge.projection_at(obj, 10)
+    assert result_link.result_for_clip(bpy.context.scene, clip) == obj
+    points, names = result_link.projection_at(obj, 10)
     assert names == dog.markers
     assert overlay.skeleton_segments(points, names).shape == (16, 2, 2)
     tracked = dog_tracks(names=F5).points[10]
     assert np.linalg.norm(points[dog.index(F5)] - tracked, axis=-1).mean() < 4.0  # px (2.5)
-    residual = np.asarray(obj[bridge.RESIDUAL_PROP])
+    residual = np.asarray(obj[result_link.RESIDUAL_PROP])
     assert residual.shape == (N_FRAMES,) and 0.0 < residual.mean() < 4.0  # px (2.3)
     # Next Large Residual reads the stored residuals (every frame's is above 0.01 px).
     bpy.context.scene.frame_set(3)
@@ -280,7 +280,7 @@ def test_every_tracked_marker_counts_in_the_solve(
     from core.quadruped.markers import load_marker_set
     from core.quadruped.normalisation import normalise_poses
     from pose_from_video.quadruped.armature import stored_marker_positions
-    from pose_from_video.video import bridge
+    from pose_from_video.video import result_link
 
     settings.kb_path = str(dog_kb)
     dog = load_marker_set("dog")
@@ -298,7 +298,7 @@ def test_every_tracked_marker_counts_in_the_solve(
     # on average, 2.1 px at most for the left elbow and right hock).
     near = []
     for t in range(0, len(solved), 5):
-        points, _ = bridge.projection_at(obj, t)
+        points, _ = result_link.projection_at(obj, t)
         near.append(np.linalg.norm(points - tracks.points[t], axis=-1))
     near = np.array(near)
     assert near.mean() < 3.0 and near[:, dog.index(["left_elbow", "right_hock"])].max() < 5.0

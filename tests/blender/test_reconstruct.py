@@ -230,16 +230,16 @@ def test_the_result_is_linked_to_its_clip_with_its_projection(clip, empty_scene)
     import bpy
 
     from pose_from_video import armature
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, result_link
 
     assert reconstruct() == {"FINISHED"}
     obj = bpy.context.view_layer.objects.active
-    assert obj[bridge.CLIP_PROP] == clip
-    assert bridge.result_for_clip(empty_scene, clip) == obj
+    assert obj[result_link.CLIP_PROP] == clip
+    assert result_link.result_for_clip(empty_scene, clip) == obj
     tracks = bridge.tracks_from_clip(clip)
     residual = armature.result_from_armature(obj).residual_px
     for t in (0, N_FRAMES // 2, N_FRAMES - 1):
-        points, names = bridge.projection_at(obj, t)
+        points, names = result_link.projection_at(obj, t)
         idx = [names.index(n) for n in tracks.joint_names]
         error = np.linalg.norm(points[idx] - tracks.points[t], axis=-1).mean()
         assert error == pytest.approx(residual[t], abs=0.5)

@@ -53,7 +53,7 @@ def window_rows(keys: np.ndarray) -> np.ndarray:
 
 def test_only_the_window_is_rekeyed_and_the_marker_is_followed(solved):
     from pose_from_video import armature
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, result_link
 
     clip, obj = solved
     before = fcurve_values(obj.animation_data.action)
@@ -86,7 +86,7 @@ def test_only_the_window_is_rekeyed_and_the_marker_is_followed(solved):
 
     assert error(old) > 20.0  # measured 26.7 px (the move is 27.1 px)
     assert error(new) < 0.5 * error(old)  # measured 11.3 px (ch4, k = 64: the fast settings)
-    points, _ = bridge.projection_at(obj, FRAME)  # the overlay shows the re-solve
+    points, _ = result_link.projection_at(obj, FRAME)  # the overlay shows the re-solve
     np.testing.assert_allclose(points, new.projected_px(tracks.image_size)[FRAME])
 
 
