@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_tracking.py                       # all clips, both trackers
     .venv/bin/python benchmarks/bench_tracking.py --clips walk --trackers prior
     .venv/bin/python benchmarks/bench_tracking.py --out out/bench_tracking --png benchmarks/x.png
+    .venv/bin/python benchmarks/bench_tracking.py --set validation --trackers prior --no-solve
 
 Each held-out clip (CMU subject 02 and 13, absent from the knowledge base: DeepMimic plus the
 CMU DeepMimic retargets without subjects 02 and 13) is rendered once in ``demo_render``'s
@@ -16,12 +17,18 @@ Both trackers start from the true F5 pixels of the first frame. Per clip and tra
   ``metrics.heading_aligned_joint_error_cm``) of the solve (preset pfv) from the tracks, beside
   the solve from the exact 2D of the same frames; their ratio is the goal's (<= 1.2).
 
+``--set validation`` runs four other held-out clips of the same subjects and views the benchmark
+does not use (``VALIDATION``): tracker settings are chosen on those, and the benchmark's four
+clips only report. ``--no-solve`` leaves out the two solves per clip and tracker (the 3D
+columns): the mistracking alone, in a fraction of the time.
+
 It prints a Markdown table and writes ``results.json`` under ``--out``, and an overlay PNG of the
 pose-prior tracker's worst frame (truth, tracks, prior) to ``--png``.
 """
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -45,6 +52,14 @@ CLIPS = {
     "jump": ("cmu_bvh/daz/13_11.bvh", 20, 60, 120.0, 8.0),
     "walk front": ("cmu_bvh/daz/02_01.bvh", 0, 60, 170.0, 8.0),
 }
+# held out as well, for choosing settings: other clips of subjects 02 and 13, other views
+VALIDATION = {
+    "val 02_02": ("cmu_bvh/daz/02_02.bvh", 0, 60, 60.0, 8.0),
+    "val 13_13": ("cmu_bvh/daz/13_13.bvh", 0, 60, 200.0, 8.0),
+    "val 02_04": ("cmu_bvh/daz/02_04.bvh", 0, 60, 100.0, 8.0),
+    "val 13_32": ("cmu_bvh/daz/13_32.bvh", 0, 60, 30.0, 8.0),
+}
+SETS = {"benchmark": list(CLIPS), "validation": list(VALIDATION)}
 LIBRARY = (DATA / "deepmimic", DATA / "cmu_deepmimic")
 HELD_OUT = ("02_*", "13_*")
 SIZE = (480, 360)
@@ -55,7 +70,7 @@ def render(name: str, out: Path):
     """The clip's realistic render, cached in out/<name>/ (frames + truth.npz)."""
     from pose_from_video.demo_render import RenderedVideo, RenderSettings, render_figure_video
 
-    bvh, first, n, az, el = CLIPS[name]
+    bvh, first, n, az, el = {**CLIPS, **VALIDATION}[name]
     folder = out / name.replace(" ", "_")
     truth = folder / "truth.npz"
     if truth.is_file():
@@ -185,12 +200,15 @@ def overlay_png(video, result, path: Path) -> int:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--clips", nargs="+", default=list(CLIPS), choices=list(CLIPS))
+    p.add_argument("--set", choices=list(SETS), default="benchmark", help="the default clips")
+    p.add_argument("--clips", nargs="+", choices=[*CLIPS, *VALIDATION])
+    p.add_argument("--no-solve", action="store_true", help="mistracking only, no 3D columns")
     p.add_argument("--trackers", nargs="+", default=["blender", "prior"])
     p.add_argument("--out", default=str(ROOT / "out" / "bench_tracking"))
     p.add_argument("--png", default=str(ROOT / "benchmarks" / "tracking_worst_frame.png"))
     p.add_argument("--preset", default="pfv")
     args = p.parse_args(argv)
+    args.clips = args.clips or SETS[args.set]
     install_addon()
     from core.knowledge.knowledge_base import KBSettings, load_or_build
     from core.solve.config import load_solver_config
@@ -203,7 +221,7 @@ def main(argv=None) -> int:
         video = render(name, out)
         exact = _exact_tracks(video)
         row = {"clip": name, "frames": int(video.n_frames)}
-        row["exact_cm"] = solve_error_cm(kb, exact, video, config)
+        row["exact_cm"] = math.nan if args.no_solve else solve_error_cm(kb, exact, video, config)
         for tracker in args.trackers:
             t0 = time.perf_counter()
             if tracker == "blender":
@@ -212,7 +230,7 @@ def main(argv=None) -> int:
                 tracks, result = prior_tracks(video, kb, config)
             seconds = time.perf_counter() - t0
             bad = mistracking(tracks.points, video)
-            cm = solve_error_cm(kb, tracks, video, config)
+            cm = math.nan if args.no_solve else solve_error_cm(kb, tracks, video, config)
             row[tracker] = {
                 "mistracking_pct": {j: float(100 * b) for j, b in zip(F5, bad, strict=True)},
                 "mistracking_all_pct": float(100 * bad.mean()),
@@ -240,19 +258,31 @@ def _exact_tracks(video):
 
 
 def table(rows, trackers) -> str:
-    """The Markdown table of the rows."""
+    """The Markdown table of the rows, and per tracker the mean over the clips ("–": not
+    solved)."""
     head = "| clip | tracker | " + " | ".join(F5) + " | all | lost | 3D cm | exact 2D cm | ratio |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    means = {tr: [] for tr in trackers}
     for r in rows:
         for tr in trackers:
             m = r[tr]
-            per = " | ".join(f"{m['mistracking_pct'][j]:.0f}" for j in F5)
-            lines.append(
-                f"| {r['clip']} | {tr} | {per} | {m['mistracking_all_pct']:.1f} | "
-                f"{m['lost_pct']:.1f} | {m['error_cm']:.2f} | {r['exact_cm']:.2f} | "
-                f"{m['ratio']:.2f} |"
-            )
+            per = [m["mistracking_pct"][j] for j in F5]
+            values = [*per, m["mistracking_all_pct"], m["lost_pct"], m["error_cm"]]
+            values += [r["exact_cm"], m["ratio"]]
+            means[tr].append(values)
+            lines.append(f"| {r['clip']} | {tr} | " + _cells(values) + " |")
+    if len(rows) > 1:
+        for tr in trackers:
+            lines.append(f"| mean | {tr} | " + _cells(np.mean(means[tr], axis=0)) + " |")
     return "\n".join(lines)
+
+
+def _cells(values) -> str:
+    """Per-joint percentages to 0 places, the rest to 1 or 2; "–" for NaN."""
+    fmt = ["{:.0f}"] * len(F5) + ["{:.1f}", "{:.1f}", "{:.2f}", "{:.2f}", "{:.2f}"]
+    return " | ".join(
+        "–" if not np.isfinite(v) else f.format(v) for f, v in zip(fmt, values, strict=True)
+    )
 
 
 if __name__ == "__main__":
