@@ -140,14 +140,19 @@ def _tiny_training_set(rng, n=4):
     return images, np.stack(joints), np.ones((n, 14), bool)
 
 
+def _tiny_settings(n_trees: int, max_depth: int, n_probes: int) -> DetectSettings:
+    """Detector settings small enough to train on ``_tiny_training_set`` in a second."""
+    tree = TreeSettings(max_depth=max_depth, min_leaf=5, n_probes=n_probes)
+    return DetectSettings(
+        n_trees=n_trees, sample_fraction=0.5, anywhere=20, on_person=10, tree=tree,
+        n_components=1, min_side=32, min_confidence=0.0,
+    )  # fmt: skip
+
+
 def test_a_trained_model_saves_and_loads_without_pickle(tmp_path):
     rng = np.random.default_rng(3)
     images, joints, visible = _tiny_training_set(rng)
-    tree = TreeSettings(max_depth=5, min_leaf=5, n_probes=8)
-    settings = DetectSettings(
-        n_trees=2, sample_fraction=0.5, anywhere=20, on_person=10, tree=tree, n_components=1,
-        min_side=32, min_confidence=0.0,
-    )  # fmt: skip
+    settings = _tiny_settings(n_trees=2, max_depth=5, n_probes=8)
     model = train_detector(images, joints, visible, settings, seed=1, metadata={"split": "x"})
     path = save_model(tmp_path / "m.npz", model)
     with np.load(path, allow_pickle=False) as data:
@@ -172,11 +177,7 @@ def test_rescale_leaves_the_unmarked_images_at_scale_one():
     model of scale 1 alone, marking all of them the default's, marking some a third model."""
     rng = np.random.default_rng(4)
     images, joints, visible = _tiny_training_set(rng)
-    tree = TreeSettings(max_depth=4, min_leaf=5, n_probes=6)
-    settings = DetectSettings(
-        n_trees=1, sample_fraction=0.5, anywhere=20, on_person=10, tree=tree, n_components=1,
-        min_side=32, min_confidence=0.0,
-    )  # fmt: skip
+    settings = _tiny_settings(n_trees=1, max_depth=4, n_probes=6)
     fit = lambda scales, rescale=None: train_detector(  # noqa: E731
         images, joints, visible, settings, seed=2, scales=scales, rescale=rescale
     )
