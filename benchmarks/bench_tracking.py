@@ -60,6 +60,7 @@ VALIDATION = {
     "val 13_32": ("cmu_bvh/daz/13_32.bvh", 0, 60, 30.0, 8.0),
 }
 SETS = {"benchmark": list(CLIPS), "validation": list(VALIDATION)}
+ALL_CLIPS = {**CLIPS, **VALIDATION}
 LIBRARY = (DATA / "deepmimic", DATA / "cmu_deepmimic")
 HELD_OUT = ("02_*", "13_*")
 SIZE = (480, 360)
@@ -70,7 +71,7 @@ def render(name: str, out: Path):
     """The clip's realistic render, cached in out/<name>/ (frames + truth.npz)."""
     from pose_from_video.demo_render import RenderedVideo, RenderSettings, render_figure_video
 
-    bvh, first, n, az, el = {**CLIPS, **VALIDATION}[name]
+    bvh, first, n, az, el = ALL_CLIPS[name]
     folder = out / name.replace(" ", "_")
     truth = folder / "truth.npz"
     if truth.is_file():
@@ -201,7 +202,7 @@ def overlay_png(video, result, path: Path) -> int:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--set", choices=list(SETS), default="benchmark", help="the default clips")
-    p.add_argument("--clips", nargs="+", choices=[*CLIPS, *VALIDATION])
+    p.add_argument("--clips", nargs="+", choices=list(ALL_CLIPS))
     p.add_argument("--no-solve", action="store_true", help="mistracking only, no 3D columns")
     p.add_argument("--trackers", nargs="+", default=["blender", "prior"])
     p.add_argument("--out", default=str(ROOT / "out" / "bench_tracking"))
