@@ -161,6 +161,13 @@ def track_weights_of_clip(
     return out
 
 
+def track_weight_at(clip: bpy.types.MovieClip, name: str, frame: int) -> float:
+    """The joint track's weight at a clip frame: its keyed curve there, or its constant weight
+    without keys."""
+    fc = _weight_fcurves(clip).get(weight_path(clip, name))
+    return float(clip.tracking.tracks[name].weight if fc is None else fc.evaluate(float(frame)))
+
+
 def _weight_fcurves(clip: bpy.types.MovieClip) -> dict:
     """{data path: F-Curve} of the clip's action (layered actions), {} without one."""
     anim = clip.animation_data

@@ -87,10 +87,13 @@ def write_after(
 ) -> None:
     """The result's frames after ``start`` (its first row is the start frame itself) into the
     clip's joint tracks: a marker per frame (disabled where lost, at the prior's position for
-    display) and the track weight keyed with the confidence (0 where lost)."""
+    display) and the track weight keyed with the confidence (0 where lost). The start frame's
+    weight is keyed as it was, so that the first new key does not reach back to it."""
     width, height = int(clip.size[0]), int(clip.size[1])
     for j, name in enumerate(names):
         track = clip.tracking.tracks[name]
+        track.weight = bridge.track_weight_at(clip, name, start + 1)
+        track.keyframe_insert("weight", frame=start + 1)
         for i in range(1, len(result.points)):
             frame = start + i + 1  # clip frames count from 1
             p, lost = result.points[i, j], result.lost[i, j]
