@@ -130,8 +130,19 @@ class OnlineNeighbours:
         px[..., 1] = self.height - up[..., 1]
         return ProjectedNeighbours(px, self.weights.copy(), float(self.scale))
 
-    def _project(self, poses: np.ndarray, cameras: np.ndarray) -> np.ndarray:
-        pos = np.asarray(self.kb.positions[poses][:, self.fidx], dtype=np.float64)
+    def mean_pixels(self, joint_names: tuple[str, ...]) -> np.ndarray | None:
+        """(m, 2) pixels (x right, y down) of any joints of the current frame's neighbours, their
+        weighted mean through the fitted camera (the tracked ones or not: where the elbows and
+        feet of the retrieved poses fall); None before a frame had neighbours."""
+        if self.poses is None or self.scale is None:
+            return None
+        proj = self._project(self.poses, self.cameras, self.kb.joint_indices(joint_names))
+        up = self.scale * np.einsum("k,kni->ni", self.weights, proj) + self.root
+        return np.stack([up[:, 0], self.height - up[:, 1]], axis=-1)
+
+    def _project(self, poses: np.ndarray, cameras: np.ndarray, joints=None) -> np.ndarray:
+        idx = self.fidx if joints is None else joints
+        pos = np.asarray(self.kb.positions[poses][:, idx], dtype=np.float64)
         cam = self.kb.cameras[cameras]
         axes = camera_axes(cam[:, 0], cam[:, 1])  # (K, 2, 3)
         return np.einsum("knd,kid->kni", pos, axes)

@@ -22,6 +22,7 @@ _COLOUR_SIGMA = 14.0  # Lab units: colour difference at which a region's score f
 _AREA_SIGMA = 0.7  # log-area difference likewise
 _RATIO = 0.8  # Lowe's ratio test
 _MAX_DESCRIPTORS = 600  # per joint, oldest dropped first
+_LIMB_COLOUR = 12.0  # Lab: a region this close to the limb's own colour is the sleeve, not the part
 _FEATURE_RADIUS_M = 0.12  # keypoints this close to a confirmed joint join its dictionary
 
 
@@ -139,6 +140,7 @@ class JointDictionary:
     offset_m: np.ndarray
     descriptors: np.ndarray | None = None
     offsets: np.ndarray | None = None
+    contrast: float = 0.0
 
     @classmethod
     def learn(
@@ -148,23 +150,36 @@ class JointDictionary:
         scale: float,
         extractor=None,
         part_radius: float = 0.06,
+        outward: np.ndarray | None = None,
+        avoid: np.ndarray | None = None,
     ) -> "JointDictionary":
         """A joint's first dictionary from the pixel where it is: of the regions (MSER or
         colour MSER) that reach within 3 cm of it, the one that stands out most from its
         surroundings (the part that carries the joint: a hand, the head, a shoe, of about
         ``part_radius`` metres: a third to three times its area), or a small disc around the
-        point if there is none."""
+        point if there is none. Given the direction ``outward`` (2,) in which the part extends
+        from the joint, a region whose centroid lies more than 1.5 cm on the other side is not
+        the part; given
+        the Lab colours ``avoid`` (a, 3) of the clothes (the limb leading to the joint: the
+        sleeve, the trouser leg; the torso), neither is a region of one of them."""
         half = 0.25 * scale
         box = images.window(point, half)
         expected = np.pi * (part_radius * scale) ** 2
         small, large = expected / 3.0, expected * 3.0
         reach = max(0.03 * scale, 2.0) ** 2
+        behind = 0.015 * scale  # a part centred on its joint is not behind it
         best, best_contrast = None, 0.0
         for colour in part_colours(images, point, part_radius * scale):
             for r in regions(images, box, max(int(small), 4), int(large), colour):
                 if not r.colour_mser:
                     continue
                 if np.min(np.sum((r.pixels + 0.5 - point) ** 2, axis=1)) > reach:
+                    continue
+                if outward is not None and np.dot(r.centroid - point, outward) < -behind:
+                    continue
+                if avoid is not None and np.any(
+                    np.linalg.norm(np.reshape(avoid, (-1, 3)) - r.colour, axis=1) < _LIMB_COLOUR
+                ):
                     continue
                 contrast = _contrast(images, r, box)
                 if contrast > best_contrast:
@@ -174,7 +189,7 @@ class JointDictionary:
         else:
             colour, area = best.colour, best.area / scale**2
             offset = (point - best.centroid) / scale
-        d = cls(np.asarray(colour), float(area), np.asarray(offset))
+        d = cls(np.asarray(colour), float(area), np.asarray(offset), contrast=best_contrast)
         if extractor is not None:
             d.add_features(images, point, scale, extractor)
         return d

@@ -1,0 +1,164 @@
+"""The best paths of a pair of joints through the frames' part blobs (``core.tracking.paths``):
+which blob is which foot through a crossing and through frames where the two shoes are one blob,
+and lost where nothing is seen. The blobs are listed directly (centroid and area per frame), as
+``blobs.part_blobs`` lists them on a frame."""
+
+import numpy as np
+import pytest
+
+from core.errors import InputError
+from core.tracking.paths import PathSettings, best_paths
+
+SCALE = 100.0  # pixels per metre
+PART_M2 = np.pi * 0.05**2  # a shoe's area
+PART_PX = PART_M2 * SCALE**2
+
+
+def _blobs(left: np.ndarray, right: np.ndarray, merge_px: float = 10.0) -> list[np.ndarray]:
+    """Per frame, the (m, 3) blobs of two parts at the given (F, 2) pixels: one blob of twice
+    the area at their midpoint while they are nearer than ``merge_px``, else one each (left
+    first, so the order never tells them apart)."""
+    out = []
+    for a, b in zip(left, right, strict=True):
+        if np.linalg.norm(a - b) < merge_px:
+            out.append(np.array([[*(0.5 * (a + b)), 2.0 * PART_PX]]))
+        else:
+            out.append(np.array([[*a, PART_PX], [*b, PART_PX]]))
+    return out
+
+
+def _run(left, right, settings=None, prior=None):
+    n = len(left)
+    truth = np.stack([left, right], axis=1)  # (F, 2, 2)
+    prior = np.full((n, 2, 2), np.nan) if prior is None else prior
+    return best_paths(
+        _blobs(left, right),
+        prior,
+        truth[0],
+        np.full(n, SCALE),
+        settings,
+        areas=np.array([PART_M2, PART_M2]),
+    )
+
+
+def _side_walk(n: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """The left foot planted at x = 100, the right one swinging past it at 5 px per frame."""
+    t = np.arange(n, dtype=float)
+    left = np.stack([np.full(n, 100.0), np.full(n, 200.0)], axis=1)
+    right = np.stack([40.0 + 5.0 * t, np.full(n, 200.0)], axis=1)
+    return left, right
+
+
+def test_a_foot_swinging_past_the_planted_one_keeps_its_label_through_the_merged_blob():
+    left, right = _side_walk()
+    points, agreement = _run(left, right)
+    merged = np.linalg.norm(left - right, axis=1) < 10.0
+    assert merged[11:14].all() and not merged[15:].any()  # the crossing is in the clip
+    np.testing.assert_allclose(points[20:, 0], left[20:], atol=1e-6)
+    np.testing.assert_allclose(points[20:, 1], right[20:], atol=1e-6)
+    # on the merged frames both joints sit on the one blob
+    np.testing.assert_allclose(points[merged, 0], points[merged, 1])
+    assert np.all(agreement[1:] == 1.0)  # no prior given: agreement 1
+
+
+def test_a_prior_with_the_labels_swapped_does_not_swap_the_paths():
+    """The prior's cost reads where a joint of the pair is, not which one it is."""
+    left, right = _side_walk()
+    prior = np.stack([right, left], axis=1) + 3.0
+    points, agreement = _run(left, right, prior=prior)
+    np.testing.assert_allclose(points[20:, 0], left[20:], atol=1e-6)
+    np.testing.assert_allclose(points[20:, 1], right[20:], atol=1e-6)
+    assert np.all(agreement[1:] > 0.95)  # 4.2 px from the nearest prior, sigma 0.2 m = 20 px
+
+
+def test_feet_standing_together_come_out_of_the_merged_blob_on_their_own_sides():
+    """Two feet side by side, one blob for eleven frames, then a jump: each comes out on its own
+    side. The step out of the merge reads the history kept into it, so the one best path into
+    the merge alone can come out either way."""
+    n = 34
+    left = np.tile([112.0, 200.0], (n, 1))
+    right = np.tile([96.0, 200.0], (n, 1))
+    together = np.zeros(n, dtype=bool)
+    together[10:21] = True
+    left[together, 0], right[together, 0] = 106.0, 102.0  # 4 px apart: one blob
+    up = np.arange(n) >= 24
+    left[up, 1] -= 4.0 * np.arange(up.sum())
+    right[up, 1] -= 4.0 * np.arange(up.sum())
+    points, _ = _run(left, right)
+    np.testing.assert_allclose(points[22:, 0], left[22:], atol=1e-6)
+    np.testing.assert_allclose(points[22:, 1], right[22:], atol=1e-6)
+
+
+def test_a_foot_with_no_blob_is_lost_and_picked_up_where_it_comes_back():
+    left, right = _side_walk(20)
+    blobs = _blobs(left, right)
+    hidden = [5, 6, 7]  # the right foot's blob missing, the left one's alone
+    for t in hidden:
+        blobs[t] = np.array([[*left[t], PART_PX]])
+    points, agreement = best_paths(
+        blobs,
+        np.full((20, 2, 2), np.nan),
+        np.stack([left[0], right[0]]),
+        np.full(20, SCALE),
+        areas=np.array([PART_M2, PART_M2]),
+    )
+    assert np.isnan(points[hidden, 1]).all() and np.isnan(agreement[hidden, 1]).all()
+    np.testing.assert_allclose(points[8, 1], right[8], atol=1e-6)
+    np.testing.assert_allclose(points[hidden, 0], left[hidden], atol=1e-6)
+
+
+def test_one_joint_alone_follows_its_blob_and_skips_a_sliver():
+    n = 12
+    x = np.stack([50.0 + 3.0 * np.arange(n), np.full(n, 80.0)], axis=1)
+    blobs = [np.array([[*p, PART_PX], [p[0] + 4.0, p[1] + 4.0, 0.05 * PART_PX]]) for p in x]
+    points, _ = best_paths(
+        blobs,
+        np.full((n, 1, 2), np.nan),
+        x[:1],
+        np.full(n, SCALE),
+        PathSettings(),
+        areas=np.array([PART_M2]),
+    )
+    np.testing.assert_allclose(points[:, 0], x, atol=1e-6)
+
+
+def test_mismatched_inputs_say_what_was_expected():
+    with pytest.raises(InputError, match=r"expected candidates for 3 frames"):
+        best_paths([np.zeros((0, 3))] * 2, np.zeros((3, 2, 2)), np.zeros((2, 2)), np.ones(3))
+    with pytest.raises(InputError, match=r"expected a group of 1 or 2 joints, got 3"):
+        best_paths([np.zeros((0, 3))] * 2, np.zeros((2, 3, 2)), np.zeros((3, 2)), np.ones(2))
+
+
+def test_frames_without_any_blob_lose_both_joints():
+    left, right = _side_walk(8)
+    blobs = _blobs(left, right)
+    blobs[3] = np.zeros((0, 3))
+    blobs[4] = np.zeros((0, 3))
+    points, _ = best_paths(
+        blobs,
+        np.full((8, 2, 2), np.nan),
+        np.stack([left[0], right[0]]),
+        np.full(8, SCALE),
+        areas=np.array([PART_M2, PART_M2]),
+    )
+    assert np.isnan(points[3:5]).all()
+    np.testing.assert_allclose(points[6], np.stack([left[6], right[6]]), atol=1e-6)
+
+
+def test_a_frame_of_only_coincident_points_keeps_one_of_them():
+    """Both shoes on one merged blob and every other joint lost: two points at one pixel are no
+    pose (the solve would get no scale from them), so one is kept and the other lost."""
+    from core.tracking.tracker import _no_coincident_frames
+
+    points = np.array(
+        [
+            [[10.0, 10.0], [20.0, 30.0], [25.0, 30.0]],
+            [[np.nan, np.nan], [22.0, 31.0], [22.0, 31.0]],  # the pair on one blob, alone
+            [[11.0, 10.0], [23.0, 31.0], [23.0, 31.0]],  # the pair on one blob, the head seen
+        ]
+    )
+    conf = np.ones(points.shape[:2])
+    _no_coincident_frames(points, conf)
+    assert np.isfinite(points[1, 1]).all() and np.isnan(points[1, 2]).all()
+    assert np.isnan(conf[1, 2]) and conf[1, 1] == 1.0
+    assert np.isfinite(points[2]).all()  # with the head the frame has a scale: both kept
