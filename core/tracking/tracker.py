@@ -404,6 +404,8 @@ class _Tracker:
         points, conf = np.array(self.points), np.array(self.confidence)
         prior, source = np.array(self.prior), np.array(self.source)
         for group, blobs, moved in zip(self.groups, self.blobs, self.moved, strict=True):
+            if not distinctive(blobs, self.config.paths.most):
+                continue  # the part's colour is everywhere: its frame-by-frame picks stay
             g = list(group)
             # one offset and one size for the pair: the two parts look alike, and an offset or a
             # size of each side's own would make one labelling cheaper than its mirror all clip
@@ -422,12 +424,32 @@ class _Tracker:
                 moved if self.config.path_flow else None,
                 areas,
             )
+            if not mostly_seen(path):
+                continue  # the paths do not see this pair: its frame-by-frame picks stay
             points[1:, g] = path[1:]
             conf[1:, g] = np.maximum(agreement[1:], PATH_CONFIDENCE_FLOOR)  # NaN stays lost
             source[1:, g] = np.where(np.isnan(path[1:, :, 0]), "", "blob")
         _no_coincident_frames(points, conf)
         source[np.isnan(points[..., 0])] = ""
         return TrackResult(points, conf, prior, source)
+
+
+def distinctive(blobs: list[np.ndarray], most: int) -> bool:
+    """Whether a pair's part colour is not everywhere on this footage: fewer than the ``most``
+    blobs read per frame on the median frame after the first (``blobs``: per frame, the (m, 3)
+    blobs listed, at most ``most``). On the tai chi clip the feet's first-frame colour is 12
+    blobs or more on every frame; on the renders the shoes are 4-9 on the median frame (the
+    shoes and the darkest floor tiles' corners), the hands 1-3."""
+    counts = [len(b) for b in blobs[1:]]
+    return not counts or float(np.median(counts)) < most
+
+
+def mostly_seen(path: np.ndarray) -> bool:
+    """Whether a pair's path (F, g, 2) puts its joints on a blob on at least half of the
+    joint-frames after the first. On the tai chi clip the hands' paths are lost on 82 and 98 %
+    of the frames and their few points are wrong; on the renders a pair is lost on at most
+    a third (the far hand hidden behind the body)."""
+    return len(path) < 2 or bool(np.mean(np.isfinite(path[1:, :, 0])) >= 0.5)
 
 
 def _no_coincident_frames(points: np.ndarray, conf: np.ndarray) -> None:

@@ -162,3 +162,22 @@ def test_a_frame_of_only_coincident_points_keeps_one_of_them():
     assert np.isfinite(points[1, 1]).all() and np.isnan(points[1, 2]).all()
     assert np.isnan(conf[1, 2]) and conf[1, 1] == 1.0
     assert np.isfinite(points[2]).all()  # with the head the frame has a scale: both kept
+
+
+def test_a_pairs_paths_are_used_only_where_its_colour_is_a_few_blobs_it_mostly_sits_on():
+    """A pair's paths replace its frame-by-frame picks only where its colour is not everywhere
+    (on the median frame fewer blobs than the most read) and its path is on a blob on at least
+    half of the joint-frames."""
+    from core.tracking.tracker import distinctive, mostly_seen
+
+    few = [np.zeros((0, 3))] + [np.zeros((5, 3))] * 9
+    everywhere = [np.zeros((0, 3))] + [np.zeros((12, 3))] * 6 + [np.zeros((3, 3))] * 3
+    assert distinctive(few, 12)
+    assert not distinctive(everywhere, 12)
+    assert distinctive([np.zeros((0, 3))], 12)  # one frame: nothing to judge by
+    path = np.zeros((11, 2, 2))
+    path[1:7, 0] = np.nan  # one joint lost on 6 of 10 frames, the other seen: 70 % seen
+    assert mostly_seen(path)
+    path[1:, 1] = np.nan  # the other lost too: 20 % seen
+    assert not mostly_seen(path)
+    assert mostly_seen(path[:1])
