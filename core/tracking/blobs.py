@@ -32,9 +32,10 @@ def part_blobs(
     colour : (3,) Lab of the part.
     tolerance : Lab distance within which a pixel has the part's colour.
     area_range : (least, most) pixels of a blob.
-    exclude : optional (e, 2) pixels of parts tracked otherwise (the head for the hands): a
-        blob holding one of them, or with its centroid within ``exclude_radius`` of one, is
-        not listed.
+    exclude : optional (e, 2) pixels of parts tracked otherwise (the head for the hands): the
+        pixels within ``exclude_radius`` of one are not the part's (a hand touching the face
+        stays a blob of its own), and a blob holding one of them, or with its centroid within
+        ``exclude_radius`` of one, is not listed.
     others : optional (c, 3) Lab of the frame's other colours (``frame_colours``): a pixel
         nearer to one of them than to the part is not the part's (a shaded hand and a light
         floor tile can lie within ``tolerance`` of each other); those within half the

@@ -21,6 +21,13 @@ PART_RADIUS = {
     "left_foot": 0.06,
     "right_foot": 0.06,
 }
+
+
+def part_radius(name: str) -> float:
+    """Metres: ``PART_RADIUS`` of a joint, 0.06 for a joint it does not list."""
+    return PART_RADIUS.get(name, 0.06)
+
+
 MIRROR = {
     f"{a}_{part}": f"{b}_{part}"
     for part in ("wrist", "ankle", "foot", "elbow", "knee", "shoulder", "hip")
@@ -58,7 +65,7 @@ def part_cues(online: OnlineNeighbours, names, start: np.ndarray, first: FrameIm
         if parent is not None:
             limb = p - (at[name] - at[parent])  # the parent joint seen from the start point
             # read beyond the part itself (the neck is shorter than the head is wide)
-            clear = 1.2 * PART_RADIUS.get(name, 0.06) * scale / max(np.linalg.norm(limb - p), 1e-9)
+            clear = 1.2 * part_radius(name) * scale / max(np.linalg.norm(limb - p), 1e-9)
             fractions = [f for f in (0.25, 0.35, 0.5) if f >= clear]
             samples = [p + f * (limb - p) for f in fractions]
             if samples:
@@ -79,7 +86,9 @@ def median_colour(images: FrameImages, point: np.ndarray, radius: float) -> np.n
     return np.median(lab, axis=0) if len(lab) else images.colour_at(point)
 
 
-def mirror_fallback(names, dictionaries: list[JointDictionary], cues=None, tolerance=8.0) -> None:
+def mirror_fallback(
+    names, dictionaries: list[JointDictionary], cues: list, tolerance: float
+) -> None:
     """A joint whose part was not found on the first frame takes its mirror joint's colour,
     size and (turned along its own limb) offset: the two hands and the two shoes look alike.
 
@@ -97,12 +106,12 @@ def mirror_fallback(names, dictionaries: list[JointDictionary], cues=None, toler
         if m.contrast == 0.0:
             continue
         lost = d.contrast == 0.0
-        if not lost and cues is not None and np.linalg.norm(d.colour - m.colour) > tolerance:
+        if not lost and np.linalg.norm(d.colour - m.colour) > tolerance:
             lost = clothes_distance(d.colour, cues[j]) < clothes_distance(m.colour, cues[k])
         if lost:
             d.colour = m.colour.copy()
             d.area_m2 = m.area_m2
-            outward = None if cues is None else cues[j][0]
+            outward = cues[j][0]
             size = float(np.linalg.norm(m.offset_m))
             d.offset_m = -outward * size if outward is not None else m.offset_m.copy()
 

@@ -45,7 +45,7 @@ from ..solve.online import OnlineNeighbours
 from .assignment import assign, same_blob
 from .blobs import disc_centre, frame_colours, part_blobs
 from .detectors import Candidate, FrameImages, JointDictionary, KeypointExtractor, flow, regions
-from .parts import PART_RADIUS, figure_box, mirror_fallback, part_cues, part_groups
+from .parts import figure_box, mirror_fallback, part_cues, part_groups, part_radius
 from .paths import PathSettings, best_paths
 from .prior import SEED_BLEND, blend, joint_gaussians, log_bayes_decision, mahalanobis_sq
 
@@ -110,7 +110,6 @@ class TrackerConfig:
     anchor_fb: float = 1.0
     paths: PathSettings | None = PathSettings()
     blob_colour: float = 8.0
-    path_flow: bool = True
     blob_area: tuple[float, float] = (0.125, 3.0)
 
 
@@ -213,7 +212,7 @@ class _Tracker:
         if config.paths is not None:
             cues = part_cues(self.online, names, start, first)
             self.parts = [
-                JointDictionary.learn(first, p, scale, None, PART_RADIUS.get(n, 0.06), *c)
+                JointDictionary.learn(first, p, scale, None, part_radius(n), *c)
                 for n, p, c in zip(names, start, cues, strict=True)
             ]
             mirror_fallback(names, self.parts, cues, config.blob_colour)
@@ -377,7 +376,7 @@ class _Tracker:
     def _part_area(self, j: int) -> float:
         """Square metres a joint's part is expected to cover: its first-frame region, or the
         disc of its radius if larger (the region may be part of the part: a shoe's heel)."""
-        disc = np.pi * PART_RADIUS.get(self.names[j], 0.06) ** 2
+        disc = np.pi * part_radius(self.names[j]) ** 2
         return max(self.parts[j].area_m2, disc)
 
     def result(self) -> TrackResult:
@@ -385,6 +384,7 @@ class _Tracker:
         best paths through its blobs in place of its joints' picks."""
         points, conf = np.array(self.points), np.array(self.confidence)
         prior, source = np.array(self.prior), np.array(self.source)
+        scales = np.array(self.scales)
         for group, blobs, moved in zip(self.groups, self.blobs, self.moved, strict=True):
             if not distinctive(blobs, self.config.paths.most):
                 continue  # the part's colour is everywhere: its frame-by-frame picks stay
@@ -395,7 +395,6 @@ class _Tracker:
             offsets = np.array([self.parts[j].offset_m for j in g])
             offsets[:] = offsets.mean(axis=0)
             areas = np.full(len(g), np.mean([self._part_area(j) for j in g]))
-            scales = np.array(self.scales)
             path, agreement = best_paths(
                 blobs,
                 prior[:, g],
@@ -403,7 +402,7 @@ class _Tracker:
                 scales,
                 self.config.paths,
                 offsets,
-                moved if self.config.path_flow else None,
+                moved,
                 areas,
             )
             if not mostly_seen(path):

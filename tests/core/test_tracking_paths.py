@@ -27,12 +27,14 @@ def _blobs(left: np.ndarray, right: np.ndarray, merge_px: float = 10.0) -> list[
     return out
 
 
-def _run(left, right, settings=None, prior=None):
+def _run(left, right, settings=None, prior=None, blobs=None):
+    """The pair's best paths from the true start, through ``blobs`` (``_blobs`` of the two parts
+    by default), without a prior unless one is given."""
     n = len(left)
     truth = np.stack([left, right], axis=1)  # (F, 2, 2)
     prior = np.full((n, 2, 2), np.nan) if prior is None else prior
     return best_paths(
-        _blobs(left, right),
+        _blobs(left, right) if blobs is None else blobs,
         prior,
         truth[0],
         np.full(n, SCALE),
@@ -95,13 +97,7 @@ def test_a_foot_with_no_blob_is_lost_and_picked_up_where_it_comes_back():
     hidden = [5, 6, 7]  # the right foot's blob missing, the left one's alone
     for t in hidden:
         blobs[t] = np.array([[*left[t], PART_PX]])
-    points, agreement = best_paths(
-        blobs,
-        np.full((20, 2, 2), np.nan),
-        np.stack([left[0], right[0]]),
-        np.full(20, SCALE),
-        areas=np.array([PART_M2, PART_M2]),
-    )
+    points, agreement = _run(left, right, blobs=blobs)
     assert np.isnan(points[hidden, 1]).all() and np.isnan(agreement[hidden, 1]).all()
     np.testing.assert_allclose(points[8, 1], right[8], atol=1e-6)
     np.testing.assert_allclose(points[hidden, 0], left[hidden], atol=1e-6)
@@ -134,13 +130,7 @@ def test_frames_without_any_blob_lose_both_joints():
     blobs = _blobs(left, right)
     blobs[3] = np.zeros((0, 3))
     blobs[4] = np.zeros((0, 3))
-    points, _ = best_paths(
-        blobs,
-        np.full((8, 2, 2), np.nan),
-        np.stack([left[0], right[0]]),
-        np.full(8, SCALE),
-        areas=np.array([PART_M2, PART_M2]),
-    )
+    points, _ = _run(left, right, blobs=blobs)
     assert np.isnan(points[3:5]).all()
     np.testing.assert_allclose(points[6], np.stack([left[6], right[6]]), atol=1e-6)
 
