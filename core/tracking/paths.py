@@ -17,7 +17,8 @@ one blob while the feet pass or stand together). Its cost is the sum over the jo
 and a step from one frame's state to the next adds, for every joint on a blob, half the squared
 distance from where it is expected, in ``speed_sigma`` metres: where the optical flow carries
 the blob it was on the frame before, or, for a joint lost or merged before, the last place it
-was seen on a blob of its own moved on at its velocity there. The allowance grows with the
+was seen on a blob of its own moved on at its velocity there (a joint hidden from the first
+frame moves on at the flow of its start point). The allowance grows with the
 frames it was lost (a foot that swings past the other comes back ahead of it), not with the
 frames it was merged (it was there, under the other). A joint on a merged blob may lie anywhere
 in it: its step is measured to the blob's edge, and it neither sets its last sighting nor its
@@ -32,7 +33,7 @@ each frame from the past alone, so one wrong pick steers its prior away and it s
 back; the path also reads the frames after it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import product
 
 import numpy as np
@@ -85,7 +86,9 @@ def best_paths(
     offsets : optional (g, 2) metres from a blob's centroid to each joint (image axes, y down;
         the shoe's centre lies ahead of the ankle), times each frame's scale.
     moved : optional F arrays, frame t's (m_{t-1}, 2): where the optical flow carries each blob
-        of frame t - 1 on frame t (NaN where it failed); frame 0's is not read.
+        of frame t - 1 on frame t (NaN where it failed); frame 0's is not read, and frame 1's
+        may be (g, 2): where the flow carries the start points themselves (the joints' first
+        velocity, kept while a joint is hidden from the start).
     areas : optional (g,) square metres each joint's part covers, read with candidates of 3
         columns (module docstring).
 
@@ -117,6 +120,10 @@ def best_paths(
         np.full((1, g), np.nan),
         np.zeros((1, g)),
     )
+    if moved is not None and n_frames > 1 and np.shape(moved[1]) == (g, 2):
+        first = np.asarray(moved[1], dtype=np.float64) - start  # the start's flow
+        state = replace(state, velocity=np.where(np.isfinite(first), first, 0.0)[None])
+        moved = [moved[0], np.zeros((0, 2)), *moved[2:]]
     frames, cost, back = [state], np.zeros(1), [np.zeros(1, dtype=int)]
     for t in range(1, n_frames):
         shift = shift0 * scale[t]

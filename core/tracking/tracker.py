@@ -227,7 +227,10 @@ class _Tracker:
         self.last_mean = np.array(start)
         self.anchor = names.index(config.anchor) if config.anchor in names else None
         self.groups = part_groups(names, self.anchor) if config.paths is not None else []
-        self.blobs: list[list[np.ndarray]] = [[np.zeros((0, 3))] for _ in self.groups]
+        # frame 0's "blobs" are the start points, so that frame 1's flow carries them
+        self.blobs: list[list[np.ndarray]] = [
+            [np.column_stack([start[list(g)], np.zeros(len(g))])] for g in self.groups
+        ]
         self.moved: list[list[np.ndarray]] = [[np.zeros((0, 2))] for _ in self.groups]
         self.others = frame_colours(first, figure_box(first, start, scale)) if self.groups else None
         self.scales = [float(scale)]

@@ -171,3 +171,38 @@ def test_a_pairs_paths_are_used_only_where_its_colour_is_a_few_blobs_it_mostly_s
     path[1:, 1] = np.nan  # the other lost too: 20 % seen
     assert not mostly_seen(path)
     assert mostly_seen(path[:1])
+
+
+def _hidden_from_the_start() -> tuple[np.ndarray, list[np.ndarray]]:
+    """Two hands, the fast one behind the slow one from the first frame (as the walk's hands
+    start): (2, 2) start pixels (fast, slow) and 11 frames of blobs. The slow hand's blob, half a
+    part, is seen on every frame; the fast one's comes out from behind it on frame 5, a sliver
+    that grows."""
+    start = np.array([[141.0, 165.0], [153.0, 151.0]])
+    slow = [(155, 156), (158, 158), (160, 161), (161, 164), (161, 167), (162, 169), (162, 171)]
+    slow += [(162, 172), (163, 173), (163, 174)]
+    fast = [None] * 4 + [(172, 171, 0.15), (176, 171, 0.3), (181, 169, 0.45), (187, 167, 0.5)]
+    fast += [(192, 163, 0.5), (197, 160, 0.5)]
+    blobs = [np.zeros((0, 3))]
+    for s, f in zip(slow, fast, strict=True):
+        rows = [[*s, 0.5 * PART_PX]] + ([] if f is None else [[f[0], f[1], f[2] * PART_PX]])
+        blobs.append(np.array(rows, dtype=float))
+    return start, blobs
+
+
+def test_a_joint_hidden_from_the_start_moves_on_at_its_first_flow():
+    """The start's own flow (``moved[1]``, (g, 2)) is a hidden joint's first velocity. Without
+    it the fast hand is expected to stay where it started, so the slow hand's blob is taken for
+    it while it is hidden, and the labels come out swapped."""
+    start, blobs = _hidden_from_the_start()
+    n = len(blobs)
+    unknown = [np.full((len(blobs[t - 1]), 2), np.nan) for t in range(2, n)]  # no flow after
+    args = (blobs, np.full((n, 2, 2), np.nan), start, np.full(n, SCALE), None, None)
+    areas = np.array([PART_M2, PART_M2])
+    flowed = start + [[5.0, 1.0], [2.5, 3.5]]  # where the flow carries the start points
+    points, _ = best_paths(*args, [np.zeros((0, 2)), flowed, *unknown], areas)
+    assert np.isnan(points[1:5, 0]).all()
+    np.testing.assert_allclose(points[5:, 0, 0], [172, 176, 181, 187, 192, 197])
+    np.testing.assert_allclose(points[1:, 1, 0], [155, 158, 160, 161, 161, 162, 162, 162, 163, 163])
+    blind, _ = best_paths(*args, [np.zeros((0, 2)), np.zeros((0, 2)), *unknown], areas)
+    np.testing.assert_allclose(blind[5:, 1, 0], [172, 176, 181, 187, 192, 197])  # swapped
