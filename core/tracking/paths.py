@@ -59,8 +59,8 @@ class PathSettings:
     lost: float = 8.0
     most: int = 12
     area_sigma: float = 0.7
-    merged: float = 1.5
-    histories: int = 3
+    merged: float = 1.2
+    histories: int = 10
 
 
 def best_paths(

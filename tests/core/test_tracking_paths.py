@@ -206,3 +206,27 @@ def test_a_joint_hidden_from_the_start_moves_on_at_its_first_flow():
     np.testing.assert_allclose(points[1:, 1, 0], [155, 158, 160, 161, 161, 162, 162, 162, 163, 163])
     blind, _ = best_paths(*args, [np.zeros((0, 2)), np.zeros((0, 2)), *unknown], areas)
     np.testing.assert_allclose(blind[5:, 1, 0], [172, 176, 181, 187, 192, 197])  # swapped
+
+
+def test_shoes_overlapping_as_one_blob_a_fifth_larger_than_a_shoe_hold_both_feet():
+    """Feet together whose shoes overlap: the one blob is 1.3 times a shoe, and its centroid is
+    nearer the right foot. Both feet coast on it (neither is lost, neither takes a velocity
+    from its centroid), and each comes out on its own side when they part."""
+    n = 30
+    left = np.tile([112.0, 200.0], (n, 1))
+    right = np.tile([96.0, 200.0], (n, 1))
+    together = np.arange(n) >= 10
+    together[20:] = False
+    left[together, 0], right[together, 0] = 106.0, 102.0
+    blobs = _blobs(left, right)
+    for f in np.flatnonzero(together):
+        blobs[f] = np.array([[101.0, 200.0, 1.3 * PART_PX]])
+    up = np.arange(n) >= 22
+    for f in np.flatnonzero(up):
+        blobs[f][:, 1] -= 4.0 * (f - 21)
+    left[up, 1] -= 4.0 * (np.flatnonzero(up) - 21)
+    right[up, 1] -= 4.0 * (np.flatnonzero(up) - 21)
+    points, _ = _run(left, right, blobs=blobs)
+    np.testing.assert_allclose(points[together, 0], points[together, 1])
+    np.testing.assert_allclose(points[20:, 0], left[20:], atol=1e-6)
+    np.testing.assert_allclose(points[20:, 1], right[20:], atol=1e-6)
