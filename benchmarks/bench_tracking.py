@@ -17,10 +17,11 @@ Both trackers start from the true F5 pixels of the first frame. Per clip and tra
   ``metrics.heading_aligned_joint_error_cm``) of the solve (preset pfv) from the tracks, beside
   the solve from the exact 2D of the same frames; their ratio is the goal's (<= 1.2).
 
-``--set validation`` runs four other held-out clips of the same subjects and views the benchmark
-does not use (``VALIDATION``): tracker settings are chosen on those, and the benchmark's four
-clips only report. ``--no-solve`` leaves out the two solves per clip and tracker (the 3D
-columns): the mistracking alone, in a fraction of the time.
+``--set validation`` runs five other held-out clips of the same subjects (``VALIDATION``: four
+other clips in other views, and one other walk seen from the front, as the benchmark's front
+walk): tracker settings are chosen on those, and the benchmark's four clips only report.
+``--no-solve`` leaves out the two solves per clip and tracker (the 3D columns): the
+mistracking alone, in a fraction of the time.
 
 It prints a Markdown table and writes ``results.json`` under ``--out``, and an overlay PNG of the
 pose-prior tracker's worst frame (truth, tracks, prior) to ``--png``.
@@ -58,6 +59,8 @@ VALIDATION = {
     "val 13_13": ("cmu_bvh/daz/13_13.bvh", 0, 60, 200.0, 8.0),
     "val 02_04": ("cmu_bvh/daz/02_04.bvh", 0, 60, 100.0, 8.0),
     "val 13_32": ("cmu_bvh/daz/13_32.bvh", 0, 60, 30.0, 8.0),
+    # a walk seen from the front, as the benchmark's "walk front" (added in stop 18)
+    "val 02_02 front": ("cmu_bvh/daz/02_02.bvh", 0, 60, 190.0, 8.0),
 }
 SETS = {"benchmark": list(CLIPS), "validation": list(VALIDATION)}
 ALL_CLIPS = {**CLIPS, **VALIDATION}
