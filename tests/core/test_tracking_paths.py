@@ -208,7 +208,7 @@ def test_a_joint_hidden_from_the_start_moves_on_at_its_first_flow():
     np.testing.assert_allclose(blind[5:, 1, 0], [172, 176, 181, 187, 192, 197])  # swapped
 
 
-def test_shoes_overlapping_as_one_blob_a_fifth_larger_than_a_shoe_hold_both_feet():
+def test_shoes_overlapping_as_one_blob_of_1_3_shoes_hold_both_feet():
     """Feet together whose shoes overlap: the one blob is 1.3 times a shoe, and its centroid is
     nearer the right foot. Both feet coast on it (neither is lost, neither takes a velocity
     from its centroid), and each comes out on its own side when they part."""
