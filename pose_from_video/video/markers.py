@@ -16,7 +16,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ...core.errors import InputError
 from ..retarget import bridge as retarget_bridge
-from . import bridge, marker_sets, result_link
+from . import bridge, keyframes, marker_sets, result_link
 from .properties import TRACKING_METHODS, active_marker_set
 
 
@@ -346,7 +346,7 @@ class POSE_FROM_VIDEO_OT_mark_keyframe(bpy.types.Operator):
         if not 0 <= frame < clip.frame_duration:
             self.report({"ERROR"}, outside_message(clip, context.scene.frame_current))
             return {"CANCELLED"}
-        is_key = bridge.toggle_keyframe(clip, frame)
+        is_key = keyframes.toggle_keyframe(clip, frame)
         state = "is now a key frame" if is_key else "is no longer a key frame"
         self.report({"INFO"}, f"Frame {context.scene.frame_current} {state}")
         return {"FINISHED"}
@@ -380,11 +380,11 @@ class POSE_FROM_VIDEO_OT_mark_known_pose(bpy.types.Operator):
             return {"CANCELLED"}
         obj = context.active_object
         try:
-            if bridge.remove_known_pose(clip, frame):
+            if keyframes.remove_known_pose(clip, frame):
                 self.report({"INFO"}, f"Frame {scene.frame_current} has no known pose any more")
                 return {"FINISHED"}
             joints, measured = retarget_bridge.canonical_joints_at(obj, scene.frame_current)
-            bridge.set_known_pose(clip, frame, joints)
+            keyframes.set_known_pose(clip, frame, joints)
         except InputError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -7,7 +7,7 @@ import bpy
 from ...core.errors import InputError
 from .. import armature
 from ..quadruped.armature import MARKERS_KEY, QUADRUPED_KEY, is_quadruped_armature
-from . import bridge, kb, marker_sets, properties
+from . import bridge, kb, keyframes, marker_sets, properties
 from .markers import clip_from_context
 
 
@@ -52,7 +52,7 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         ).backwards = False
 
         frame = bridge.clip_frame_index(clip, context.scene.frame_current)
-        is_key = frame in bridge.keyframes_of_clip(clip)
+        is_key = frame in keyframes.keyframes_of_clip(clip)
         row = layout.row(align=True)
         row.operator(
             "pose_from_video.mark_keyframe",
@@ -63,7 +63,7 @@ class POSE_FROM_VIDEO_PT_clip(bpy.types.Panel):
         row.operator(
             "pose_from_video.next_residual_frame", text="Next Large Residual", icon="NEXT_KEYFRAME"
         )
-        is_known = frame in bridge.known_pose_frames(clip)
+        is_known = frame in keyframes.known_pose_frames(clip)
         layout.operator(
             "pose_from_video.mark_known_pose",
             text="Known Pose" if is_known else "Pose Known from Armature",

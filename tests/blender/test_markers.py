@@ -93,7 +93,7 @@ def test_add_markers_needs_a_clip(registered):
 def test_mark_keyframe_toggles_and_tracks_report_key_frames(clip):
     import bpy
 
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, keyframes
 
     scene = bpy.context.scene
     scene.frame_set(1)
@@ -101,7 +101,7 @@ def test_mark_keyframe_toggles_and_tracks_report_key_frames(clip):
     for frame in (3, 8, 3, 10):
         scene.frame_set(frame)
         assert bpy.ops.pose_from_video.mark_keyframe() == {"FINISHED"}
-    assert bridge.keyframes_of_clip(clip) == (7, 9)  # 0-based: scene frames 8 and 10
+    assert keyframes.keyframes_of_clip(clip) == (7, 9)  # 0-based: scene frames 8 and 10
     tracks = bridge.tracks_from_clip(clip, fps=24.0)
     assert tracks.keyframes == (7, 9)
     assert tracks.joint_names == F5
@@ -113,7 +113,7 @@ def test_mark_keyframe_toggles_and_tracks_report_key_frames(clip):
     scene.frame_set(N_FRAMES + 5)
     with pytest.raises(RuntimeError, match="Frame 17 is outside the clip"):
         bpy.ops.pose_from_video.mark_keyframe()
-    assert bridge.keyframes_of_clip(clip) == (7, 9)
+    assert keyframes.keyframes_of_clip(clip) == (7, 9)
 
 
 def test_tracks_from_clip_reads_markers_with_the_clip_offset(clip):
@@ -252,7 +252,7 @@ def test_clip_panel_is_registered_and_its_buttons_exist(registered):
 def test_a_known_pose_is_taken_from_the_active_armature_and_toggled_off(clip):
     import bpy
 
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, keyframes
     from tests.blender.helpers_retarget import mixamo_rig, result_armature, walk_result
 
     scene = bpy.context.scene
@@ -263,7 +263,7 @@ def test_a_known_pose_is_taken_from_the_active_armature_and_toggled_off(clip):
     bpy.context.view_layer.objects.active = obj
     scene.frame_set(4)
     assert bpy.ops.pose_from_video.mark_known_pose() == {"FINISHED"}
-    assert bridge.known_pose_frames(clip) == (3,)
+    assert keyframes.known_pose_frames(clip) == (3,)
     tracks = bridge.tracks_from_clip(clip, fps=30.0)
     assert tracks.known_frames == (3,)
     # within a millimetre: the armature holds float32 and the clip's mean bone lengths
@@ -273,24 +273,24 @@ def test_a_known_pose_is_taken_from_the_active_armature_and_toggled_off(clip):
     bpy.context.view_layer.objects.active = rig
     scene.frame_set(7)
     assert bpy.ops.pose_from_video.mark_known_pose() == {"FINISHED"}
-    frames, points = bridge.known_3d_of_clip(clip, N_FRAMES)
+    frames, points = keyframes.known_3d_of_clip(clip, N_FRAMES)
     assert frames == (3, 6) and np.isfinite(points).all()
     assert points[1, 0, 2] > 0.5  # the rig's pelvis stands above the ground
     # the same frame again forgets it, and undo brings it back
     name, rig_name, obj_name = clip.name, rig.name, obj.name
     bpy.ops.ed.undo_push(message="before")
     assert bpy.ops.pose_from_video.mark_known_pose("EXEC_DEFAULT", True) == {"FINISHED"}
-    assert bridge.known_pose_frames(clip) == (3,)
+    assert keyframes.known_pose_frames(clip) == (3,)
     assert bpy.ops.ed.undo() == {"FINISHED"}
     clip = bpy.data.movieclips[name]  # undo reloads the data blocks
-    assert bridge.known_pose_frames(clip) == (3, 6)
+    assert keyframes.known_pose_frames(clip) == (3, 6)
     bpy.context.view_layer.objects.active = bpy.data.objects[rig_name]
     bpy.context.scene.frame_set(7)
     bpy.ops.pose_from_video.mark_known_pose()
     bpy.context.scene.frame_set(4)
     bpy.ops.pose_from_video.mark_known_pose()
-    assert bridge.known_pose_frames(clip) == ()
-    assert bridge.KNOWN_3D_PROP not in clip
+    assert keyframes.known_pose_frames(clip) == ()
+    assert keyframes.KNOWN_3D_PROP not in clip
     for o in (obj_name, rig_name):
         bpy.data.objects.remove(bpy.data.objects[o])
 
@@ -298,7 +298,7 @@ def test_a_known_pose_is_taken_from_the_active_armature_and_toggled_off(clip):
 def test_a_known_pose_needs_an_armature_that_maps_to_the_joints(clip):
     import bpy
 
-    from pose_from_video.video import bridge
+    from pose_from_video.video import keyframes
 
     bpy.context.view_layer.objects.active = None
     assert not bpy.ops.pose_from_video.mark_known_pose.poll()
@@ -314,5 +314,5 @@ def test_a_known_pose_needs_an_armature_that_maps_to_the_joints(clip):
     bpy.context.scene.frame_set(2)
     with pytest.raises(RuntimeError, match="expected"):
         bpy.ops.pose_from_video.mark_known_pose()
-    assert bridge.known_pose_frames(clip) == ()
+    assert keyframes.known_pose_frames(clip) == ()
     bpy.data.objects.remove(obj)

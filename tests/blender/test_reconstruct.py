@@ -280,13 +280,13 @@ def test_known_poses_on_the_clip_put_the_result_in_their_world(clip, empty_scene
     from core.body.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS
     from core.ingest.mocap import load_clip
     from pose_from_video import armature
-    from pose_from_video.video import bridge
+    from pose_from_video.video import keyframes
     from tests.blender.helpers_result import HELD_OUT
 
     truth = load_clip(HELD_OUT, fps=30.0).positions[:N_FRAMES]
     known = [0, N_FRAMES - 1]
     for t in known:
-        bridge.set_known_pose(clip, t, truth[t])
+        keyframes.set_known_pose(clip, t, truth[t])
     before = snapshot()
     assert reconstruct() == {"FINISHED"}
     obj = _result(before)
@@ -303,8 +303,8 @@ def test_known_poses_on_the_clip_put_the_result_in_their_world(clip, empty_scene
             # knowledge base's skeleton places at its own height on the chest
             limit = 5.0 if CANONICAL_JOINTS[j].endswith("shoulder") else 1e-3
             assert np.degrees(np.arccos(min(cos, 1.0))) < limit
-    bridge.remove_known_pose(clip, 0)
-    bridge.remove_known_pose(clip, N_FRAMES - 1)
+    keyframes.remove_known_pose(clip, 0)
+    keyframes.remove_known_pose(clip, N_FRAMES - 1)
 
 
 def test_fourteen_markers_are_solved_with_an_f14_knowledge_base(tmp_path, empty_scene):

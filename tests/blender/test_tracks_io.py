@@ -44,14 +44,14 @@ def clip(registered, frames_dir):
 
 def _snapshot(clip) -> dict:
     """Every track's markers (frame, co, mute) and the key frames, to compare a clip against."""
-    from pose_from_video.video import bridge
+    from pose_from_video.video import keyframes
 
     return {
         "tracks": {
             t.name: [(m.frame, tuple(m.co), m.mute) for m in t.markers]
             for t in clip.tracking.tracks
         },
-        "keys": bridge.keyframes_of_clip(clip),
+        "keys": keyframes.keyframes_of_clip(clip),
     }
 
 
@@ -69,14 +69,14 @@ def test_tracks_json_round_trip_keeps_nan_and_key_frames(clip, tmp_path):
     import bpy
 
     from core.formats.tracks import read_tracks, write_tracks
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, keyframes
 
     source = _tracks()
     write_tracks(tmp_path / "in.json", source)
     result = bpy.ops.pose_from_video.import_tracks(filepath=str(tmp_path / "in.json"))
     assert result == {"FINISHED"}
     assert [t.name for t in clip.tracking.tracks] == list(F5)
-    assert bridge.keyframes_of_clip(clip) == (0, 6)
+    assert keyframes.keyframes_of_clip(clip) == (0, 6)
     assert clip.tracking.tracks["right_wrist"].markers.find_frame(2, exact=True).mute
 
     out = tmp_path / "out.json"
@@ -147,9 +147,9 @@ def _write_openpose(folder, frames, n_keypoints) -> None:
 def test_openpose_body25_import_follows_one_person(clip, tmp_path):
     import bpy
 
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, keyframes
 
-    bridge.set_keyframes(clip, (2,))
+    keyframes.set_keyframes(clip, (2,))
     near = {0: (100, 50, 0.9), 4: (80, 100, 0.9), 7: (120, 100, 0.9), 22: (90, 220, 0.9)}
     far = {0: (250, 50, 0.6), 4: (230, 100, 0.6), 7: (270, 100, 0.6), 22: (240, 220, 0.6)}
 
@@ -174,7 +174,7 @@ def test_openpose_body25_import_follows_one_person(clip, tmp_path):
     np.testing.assert_allclose(tracks.points[7], expected[0] + [25, 0], atol=1e-4)
     neck = bridge.tracks_from_clip(clip, ("neck",))
     assert np.isnan(neck.points).all()  # never found: a track of disabled markers
-    assert bridge.keyframes_of_clip(clip) == (2,)  # OpenPose has no key frames: kept
+    assert keyframes.keyframes_of_clip(clip) == (2,)  # OpenPose has no key frames: kept
 
 
 def test_openpose_coco_import(clip, tmp_path):
@@ -213,14 +213,14 @@ def test_known_3d_poses_travel_with_the_clip(clip, tmp_path):
     import bpy
 
     from core.formats.tracks import Tracks, read_tracks, write_tracks
-    from pose_from_video.video import bridge
+    from pose_from_video.video import bridge, keyframes
 
     base = _tracks()
     known = np.random.default_rng(1).normal(size=(2, 19, 3))
     source = Tracks(base.points, F5, 30.0, SIZE, (0, 6), {}, (5, 1), known)
     write_tracks(tmp_path / "in.json", source)
     assert bpy.ops.pose_from_video.import_tracks(filepath=str(tmp_path / "in.json")) == {"FINISHED"}
-    assert bridge.KNOWN_3D_PROP in clip
+    assert keyframes.KNOWN_3D_PROP in clip
     bpy.context.scene.render.fps = 30
     out = tmp_path / "out.json"
     assert bpy.ops.pose_from_video.export_tracks(filepath=str(out)) == {"FINISHED"}
@@ -230,9 +230,9 @@ def test_known_3d_poses_travel_with_the_clip(clip, tmp_path):
     # tracks without known poses take them away; a broken property is reported, not ignored
     write_tracks(tmp_path / "plain.json", base)
     bpy.ops.pose_from_video.import_tracks(filepath=str(tmp_path / "plain.json"))
-    assert bridge.KNOWN_3D_PROP not in clip
+    assert keyframes.KNOWN_3D_PROP not in clip
     assert bridge.tracks_from_clip(clip, fps=30.0).known_frames == ()
-    clip[bridge.KNOWN_3D_PROP] = "{broken"
+    clip[keyframes.KNOWN_3D_PROP] = "{broken"
     with pytest.raises(ValueError, match="pose_from_video_known_3d' as JSON with 'frames'"):
         bridge.tracks_from_clip(clip, fps=30.0)
-    del clip[bridge.KNOWN_3D_PROP]
+    del clip[keyframes.KNOWN_3D_PROP]
