@@ -110,7 +110,7 @@ class TrackerConfig:
     anchor_fb: float = 1.0
     paths: PathSettings | None = PathSettings()
     blob_colour: float = 8.0
-    blob_area: tuple[float, float] = (0.125, 3.0)
+    blob_area: tuple[float, float] = (0.06, 3.0)
 
 
 @dataclass(frozen=True, eq=False)
