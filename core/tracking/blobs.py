@@ -46,12 +46,12 @@ def part_blobs(
     (m, 3) rows of centroid x, y (pixels, x right, y down) and area (pixels), largest first.
     """
     colour = np.asarray(colour, dtype=np.float64)
-    distance = np.linalg.norm(images.lab - colour, axis=-1)
+    distance = images.distance(colour)
     mask = distance < tolerance
     if others is not None:
         for c in np.asarray(others, dtype=np.float64).reshape(-1, 3):
             if np.linalg.norm(c - colour) > 0.5 * tolerance:
-                mask &= distance < np.linalg.norm(images.lab - c, axis=-1)
+                mask &= distance < images.distance(c)
     mask = mask.astype(np.uint8)
     if exclude is not None and exclude_radius > 0:
         for x, y in np.asarray(exclude, dtype=np.float64).reshape(-1, 2):

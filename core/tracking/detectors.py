@@ -51,7 +51,7 @@ class Region:
 
 class FrameImages:
     """One video frame as the detectors read it: BGR, grey, Lab (float) and lazily the SIFT/ORB
-    keypoints of windows."""
+    keypoints of windows and the whole frame's distances from a colour (``distance``)."""
 
     def __init__(self, bgr: np.ndarray) -> None:
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
@@ -63,6 +63,17 @@ class FrameImages:
         lab[..., 1:] -= 128.0
         self.lab = lab
         self.size = (bgr.shape[1], bgr.shape[0])
+        self._distances: dict[bytes, np.ndarray] = {}
+
+    def distance(self, colour: np.ndarray) -> np.ndarray:
+        """(h, w) every pixel's Lab distance from ``colour`` (3,), computed once per colour and
+        frame: a frame's blobs read the same colours for both joints of a pair and for every
+        background colour they are told apart from."""
+        c = np.asarray(colour, dtype=np.float64).reshape(3)
+        key = c.tobytes()
+        if key not in self._distances:
+            self._distances[key] = np.linalg.norm(self.lab - c, axis=-1)
+        return self._distances[key]
 
     def window(self, centre: np.ndarray, half: float) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1) of a square window clipped to the image."""

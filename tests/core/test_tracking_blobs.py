@@ -65,3 +65,13 @@ def test_an_empty_frame_has_no_blobs():
     images = _frame([])
     found = part_blobs(images, np.array([60.0, 20.0, 30.0]), 8.0, (30.0, 2000.0))
     assert found.shape == (0, 3)
+
+
+def test_a_frames_colour_distances_are_the_lab_distances_computed_once_per_colour():
+    images = _frame([((100, 60), 14, SKIN)])
+    skin = _skin_lab(images)
+    d = images.distance(skin)
+    np.testing.assert_array_equal(d, np.linalg.norm(images.lab - skin, axis=-1))
+    assert d.shape == (240, 320) and d[60, 100] == 0.0
+    assert images.distance(skin.copy()) is d  # the same colour again: the cached array
+    assert images.distance(skin + 1.0) is not d
