@@ -84,6 +84,13 @@ class FrameImages:
         y1 = int(np.clip(np.ceil(centre[1] + half), y0 + 1, h))
         return x0, y0, x1, y1
 
+    def disc_lab(self, point: np.ndarray, radius: float) -> np.ndarray:
+        """(m, 3) the Lab of the pixels whose centres lie within ``radius`` of ``point``."""
+        x0, y0, x1, y1 = self.window(point, radius)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        inside = (xx + 0.5 - point[0]) ** 2 + (yy + 0.5 - point[1]) ** 2 <= radius**2
+        return self.lab[y0:y1, x0:x1][inside]
+
     def colour_at(self, point: np.ndarray, radius: int = 1) -> np.ndarray:
         """Mean Lab colour (3,) of the (2 radius + 1)^2 pixels around ``point``."""
         w, h = self.size
@@ -125,10 +132,7 @@ def regions(
 def part_colours(images: FrameImages, point: np.ndarray, radius: float, k: int = 3):
     """(k, 3) Lab colours of the pixels within ``radius`` of ``point`` (k-means clusters): the
     colours the part carrying a joint may have."""
-    x0, y0, x1, y1 = images.window(point, radius)
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    inside = (xx + 0.5 - point[0]) ** 2 + (yy + 0.5 - point[1]) ** 2 <= radius**2
-    lab = images.lab[y0:y1, x0:x1][inside].astype(np.float32)
+    lab = images.disc_lab(point, radius).astype(np.float32)
     if len(lab) < k:
         return lab.astype(np.float64) if len(lab) else images.colour_at(point)[None]
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5)

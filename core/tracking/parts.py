@@ -78,11 +78,7 @@ def part_cues(online: OnlineNeighbours, names, start: np.ndarray, first: FrameIm
 def median_colour(images: FrameImages, point: np.ndarray, radius: float) -> np.ndarray:
     """(3,) the median Lab of the pixels within ``radius`` (at least 2 px) of ``point`` (a
     clothes colour that one shaded or edge pixel does not decide)."""
-    r = max(radius, 2.0)
-    x0, y0, x1, y1 = images.window(point, r)
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    inside = (xx + 0.5 - point[0]) ** 2 + (yy + 0.5 - point[1]) ** 2 <= r * r
-    lab = images.lab[y0:y1, x0:x1][inside]
+    lab = images.disc_lab(point, max(radius, 2.0))
     return np.median(lab, axis=0) if len(lab) else images.colour_at(point)
 
 

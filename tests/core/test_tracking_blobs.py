@@ -75,3 +75,10 @@ def test_a_frames_colour_distances_are_the_lab_distances_computed_once_per_colou
     assert d.shape == (240, 320) and d[60, 100] == 0.0
     assert images.distance(skin.copy()) is d  # the same colour again: the cached array
     assert images.distance(skin + 1.0) is not d
+
+
+def test_a_discs_pixels_are_those_whose_centres_lie_within_its_radius():
+    images = _frame([((100, 60), 14, SKIN)])
+    lab = images.disc_lab(np.array([100.5, 60.5]), 2.0)
+    assert lab.shape == (13, 3)  # the 13 pixel centres within 2 px of a pixel's centre
+    np.testing.assert_allclose(lab, np.tile(images.lab[60, 100], (13, 1)))
