@@ -7,7 +7,10 @@ the pseudo-truth. Rows, all from one run on the same frames:
   (``python -m core tracks import``), solved as a video;
 - ``detector F5``: only its head, wrists and ankles;
 - ``prior F5`` / ``blender F5``: the pose-prior tracker (core) / Blender's tracker (the add-on's
-  Track Joint Markers, with ``--blender``) started from the detector's F5 on the first frame.
+  Track Joint Markers, with ``--blender``) started from the detector's F5 on the first frame;
+- ``learned F14``: the project's own 2D detector (seed ch. 7.3, ``core.detect``, the shipped LSP
+  model) on every frame, its relative confidences as the weights (``--rows learned``): whether
+  it could stand in for the neural detector on real footage.
 
 Per row: mistracking of the tracked joints against the detector (lost, or off by more than 5 %
 of the body height), and the solve's plausibility (``core/evaluation/plausibility.py``): the
@@ -110,6 +113,22 @@ def blender_tracks(first: Path, reference: Tracks) -> Tracks:
     return bridge.tracks_from_clip(clip, F5, fps=reference.fps)
 
 
+def learned_tracks(video: Path, start: int, reference: Tracks) -> Tracks:
+    """The shipped 2D detector's 14 joints on each frame of the reference's span, with their
+    relative confidences (``core.detect.joints``) as the weights."""
+    from core.detect.joints import detect_canonical
+    from core.tracking.frames import read_frames
+
+    names = reference.joint_names
+    points = np.full((reference.n_frames, len(names), 2), np.nan)
+    weights = np.zeros((reference.n_frames, len(names)))
+    for t, image in enumerate(read_frames(video, start, start + reference.n_frames)):
+        found = detect_canonical(image)
+        order = [found.joint_names.index(n) for n in names]
+        points[t], weights[t] = found.positions[order], found.relative[order]
+    return Tracks(points, names, reference.fps, reference.image_size, weights=weights)
+
+
 def row(name: str, tracks: Tracks, reference: Tracks, kb, config) -> dict:
     """Solve ``tracks`` and measure it against the detector's F14 ``reference``."""
     t0 = time.perf_counter()
@@ -120,7 +139,7 @@ def row(name: str, tracks: Tracks, reference: Tracks, kb, config) -> dict:
     agree = plausibility.agreement(proj, reference.points)
     tracked = [n in tracks.joint_names for n in names]
     out = {"row": name, "tracked": list(tracks.joint_names), "solve_s": round(seconds, 1)}
-    if name.split()[0] in ("prior", "blender"):
+    if name.split()[0] in ("prior", "blender", "learned"):
         ref = reference.select(tracks.joint_names).points
         miss = mistracking(tracks.points, ref)
         out["mistracking_pct"] = dict(
@@ -172,9 +191,10 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--rows",
         nargs="+",
-        choices=("detector", "prior", "blender"),
+        choices=("detector", "prior", "blender", "learned"),
         default=["detector", "prior", "blender"],
-        help="which rows (blender: Blender's tracker through bpy)",
+        help="which rows (blender: Blender's tracker through bpy; learned: the shipped 2D "
+        "detector on every frame, not run by default)",
     )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
@@ -199,6 +219,12 @@ def main(argv=None) -> int:
     if "detector" in args.rows:
         add("detector F14", reference)
         add("detector F5", reference.select(F5))
+    if "learned" in args.rows:
+        t0 = time.perf_counter()
+        learned = learned_tracks(args.video, args.start, reference)
+        print(f"learned detector: {time.perf_counter() - t0:.1f} s", flush=True)
+        add("learned F14", learned)
+        add("learned F5", learned.select(F5))
     if {"prior", "blender"} & set(args.rows):
         with tempfile.TemporaryDirectory(prefix="pfv_real_") as tmp:
             first = extract_frames(args.video, args.start, reference.n_frames, Path(tmp))
