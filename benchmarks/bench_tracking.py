@@ -61,6 +61,11 @@ VALIDATION = {
     "val 13_32": ("cmu_bvh/daz/13_32.bvh", 0, 60, 30.0, 8.0),
     # a walk seen from the front, as the benchmark's "walk front" (added in stop 18)
     "val 02_02 front": ("cmu_bvh/daz/02_02.bvh", 0, 60, 190.0, 8.0),
+    # views from the front and from behind of a walk, a jump and a balance (added in stop 19:
+    # no validation clip but one was frontal, where which foot is which is decided otherwise)
+    "val 02_02 back": ("cmu_bvh/daz/02_02.bvh", 0, 60, 350.0, 8.0),
+    "val 02_04 front": ("cmu_bvh/daz/02_04.bvh", 0, 60, 180.0, 8.0),
+    "val 13_40 front": ("cmu_bvh/daz/13_40.bvh", 0, 60, 165.0, 8.0),
 }
 SETS = {"benchmark": list(CLIPS), "validation": list(VALIDATION)}
 ALL_CLIPS = {**CLIPS, **VALIDATION}
