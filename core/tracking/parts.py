@@ -1,7 +1,8 @@
 """The first frame's parts of the tracked joints for the blob paths: which region carries each
 joint (the hand beyond the wrist, the shoe ahead of the ankle, not the sleeve or the trouser
 leg: ``part_cues``), a hidden hand's part taken from its mirror (``mirror_fallback``), the pairs
-whose paths are found together (``part_groups``) and the figure's box (``figure_box``).
+whose paths are found together (``part_groups``), whether a pair found one region for both
+(``one_region``) and the figure's box (``figure_box``).
 """
 
 import numpy as np
@@ -140,6 +141,22 @@ def part_groups(names, anchor: int | None) -> list[tuple[int, ...]]:
         seen.update(group)
         groups.append(group)
     return groups
+
+
+def one_region(
+    parts: list[JointDictionary], points: np.ndarray, scale: float, near: float = 0.02
+) -> bool:
+    """Whether the two joints of a pair found one first-frame region as their part (the feet
+    together at the start: both shoes are one blob): their regions' centroids (each joint's
+    pixel ``points`` (2, 2) less its offset) within ``near`` metres and their areas within 10 %.
+    Such a part is two of the pair's, and a blob of its size holds both joints."""
+    a, b = parts
+    ca = points[0] - a.offset_m * scale
+    cb = points[1] - b.offset_m * scale
+    if a.contrast <= 0 or b.contrast <= 0 or a.area_m2 <= 0 or b.area_m2 <= 0:
+        return False  # a part not found (a disc) or taken from the mirror
+    same_size = abs(np.log(a.area_m2 / b.area_m2)) < np.log(1.1)
+    return bool(np.linalg.norm(ca - cb) < near * scale and same_size)
 
 
 def figure_box(images: FrameImages, start: np.ndarray, scale: float) -> tuple[int, int, int, int]:

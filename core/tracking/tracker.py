@@ -45,7 +45,7 @@ from ..solve.online import OnlineNeighbours
 from .assignment import assign, same_blob
 from .blobs import disc_centre, frame_colours, part_blobs
 from .detectors import Candidate, FrameImages, JointDictionary, KeypointExtractor, flow, regions
-from .parts import figure_box, mirror_fallback, part_cues, part_groups, part_radius
+from .parts import figure_box, mirror_fallback, one_region, part_cues, part_groups, part_radius
 from .paths import PathSettings, best_paths
 from .prior import SEED_BLEND, blend, joint_gaussians, log_bayes_decision, mahalanobis_sq
 
@@ -227,6 +227,11 @@ class _Tracker:
         self.last_mean = np.array(start)
         self.anchor = names.index(config.anchor) if config.anchor in names else None
         self.groups = part_groups(names, self.anchor) if config.paths is not None else []
+        # per group, whether its two joints found one region on the first frame (half each)
+        self.shared = [
+            len(g) == 2 and one_region([self.parts[j] for j in g], start[list(g)], scale)
+            for g in self.groups
+        ]
         # frame 0's "blobs" are the start points, so that frame 1's flow carries them
         self.blobs: list[list[np.ndarray]] = [
             [np.column_stack([start[list(g)], np.zeros(len(g))])] for g in self.groups
@@ -376,11 +381,12 @@ class _Tracker:
         a = self.config.offset_rate
         d.offset_m = (1 - a) * d.offset_m + a * (point - centroid) / scale
 
-    def _part_area(self, j: int) -> float:
-        """Square metres a joint's part is expected to cover: its first-frame region, or the
-        disc of its radius if larger (the region may be part of the part: a shoe's heel)."""
+    def _part_area(self, j: int, shared: bool = False) -> float:
+        """Square metres a joint's part is expected to cover: its first-frame region (half of
+        it where the pair found one region for both, ``shared``), or the disc of its radius if
+        larger (the region may be part of the part: a shoe's heel)."""
         disc = np.pi * part_radius(self.names[j]) ** 2
-        return max(self.parts[j].area_m2, disc)
+        return max(self.parts[j].area_m2 / (2.0 if shared else 1.0), disc)
 
     def result(self) -> TrackResult:
         """The clip's tracks: the frame-by-frame picks, then, with ``paths``, every group's
@@ -388,7 +394,9 @@ class _Tracker:
         points, conf = np.array(self.points), np.array(self.confidence)
         prior, source = np.array(self.prior), np.array(self.source)
         scales = np.array(self.scales)
-        for group, blobs, moved in zip(self.groups, self.blobs, self.moved, strict=True):
+        for group, blobs, moved, shared in zip(
+            self.groups, self.blobs, self.moved, self.shared, strict=True
+        ):
             if not distinctive(blobs, self.config.paths.most):
                 continue  # the part's colour is everywhere: its frame-by-frame picks stay
             g = list(group)
@@ -397,7 +405,7 @@ class _Tracker:
             # long (which joint is which is for the steps where the two meet to decide)
             offsets = np.array([self.parts[j].offset_m for j in g])
             offsets[:] = offsets.mean(axis=0)
-            areas = np.full(len(g), np.mean([self._part_area(j) for j in g]))
+            areas = np.full(len(g), np.mean([self._part_area(j, shared) for j in g]))
             path, agreement = best_paths(
                 blobs,
                 prior[:, g],

@@ -230,3 +230,36 @@ def test_shoes_overlapping_as_one_blob_of_1_3_shoes_hold_both_feet():
     np.testing.assert_allclose(points[together, 0], points[together, 1])
     np.testing.assert_allclose(points[20:, 0], left[20:], atol=1e-6)
     np.testing.assert_allclose(points[20:, 1], right[20:], atol=1e-6)
+
+
+def test_feet_together_from_the_first_frame_each_hold_half_the_blob_of_both_shoes():
+    """The feet start together: the first frame's part of each ankle is the one region of both
+    shoes (``parts.one_region``), so the tracker reads each part as half of it. At half, the
+    shoes' blob is two parts and both feet hold it until they part; at the whole region's area
+    it is one part, and one foot leaves it for the dark crease above (as on 13_40 seen from the
+    front, whose right ankle was mistracked on every frame)."""
+    n = 30
+    t = np.arange(n, dtype=float)
+    left = np.tile([106.0, 200.0], (n, 1))
+    right = np.tile([100.0, 200.0], (n, 1))
+    apart = t >= 15
+    left[apart, 0] += 3.0 * (t[apart] - 14)  # the left foot steps out to the right
+    crease = [100.0, 170.0, PART_PX]  # a dark fold of the trousers, a shoe's size
+    blobs = []
+    for f in range(n):
+        if apart[f] and left[f, 0] - right[f, 0] > 10:
+            rows = [[*left[f], PART_PX], [*right[f], PART_PX], crease]
+        else:
+            rows = [[*(0.5 * (left[f] + right[f])), 2.0 * PART_PX], crease]
+        blobs.append(np.array(rows))
+    truth = np.stack([left, right], axis=1)
+    args = (blobs, np.full((n, 2, 2), np.nan), truth[0], np.full(n, SCALE), None, None, None)
+    half, _ = best_paths(*args, np.array([PART_M2, PART_M2]))
+    together = ~apart
+    together[0] = False
+    np.testing.assert_allclose(half[together, 0], half[together, 1])  # both on the one blob
+    np.testing.assert_allclose(half[together, 0, 0], 103.0)
+    np.testing.assert_allclose(half[20:], truth[20:], atol=1e-6)
+    whole, _ = best_paths(*args, np.array([2 * PART_M2, 2 * PART_M2]))
+    off = np.linalg.norm(whole - truth, axis=-1)
+    assert np.any(~np.isfinite(off[1:15]) | (off[1:15] > 20.0))  # a foot lost or on the crease
