@@ -2,7 +2,8 @@
 joint (the hand beyond the wrist, the shoe ahead of the ankle, not the sleeve or the trouser
 leg: ``part_cues``), a hidden hand's part taken from its mirror (``mirror_fallback``), the pairs
 whose paths are found together (``part_groups``), whether a pair found one region for both
-(``one_region``) and the figure's box (``figure_box``).
+(``one_region``), the area each part is expected to cover (``part_area``) and the figure's box
+(``figure_box``).
 """
 
 import numpy as np
@@ -157,6 +158,18 @@ def one_region(
         return False  # a part not found (a disc) or taken from the mirror
     same_size = abs(np.log(a.area_m2 / b.area_m2)) < np.log(1.1)
     return bool(np.linalg.norm(ca - cb) < near * scale and same_size)
+
+
+def part_area(part: JointDictionary, name: str, shared: bool = False) -> float:
+    """Square metres a joint's part is expected to cover: its first-frame region, or the disc
+    of its radius if larger (the region may be part of the part: a shoe's heel). Where the
+    pair found one region for both (``shared``, ``one_region``: the hands clasped, the feet
+    together), half of that region: it holds both parts whole, and the disc's floor would make
+    the blob of both smaller than one part (02_04 from the front: both hands 91 px, a hand's
+    disc 161)."""
+    if shared:
+        return part.area_m2 / 2.0
+    return max(part.area_m2, np.pi * part_radius(name) ** 2)
 
 
 def figure_box(images: FrameImages, start: np.ndarray, scale: float) -> tuple[int, int, int, int]:

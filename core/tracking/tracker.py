@@ -45,7 +45,15 @@ from ..solve.online import OnlineNeighbours
 from .assignment import assign, same_blob
 from .blobs import disc_centre, frame_colours, part_blobs
 from .detectors import Candidate, FrameImages, JointDictionary, KeypointExtractor, flow, regions
-from .parts import figure_box, mirror_fallback, one_region, part_cues, part_groups, part_radius
+from .parts import (
+    figure_box,
+    mirror_fallback,
+    one_region,
+    part_area,
+    part_cues,
+    part_groups,
+    part_radius,
+)
 from .paths import PathSettings, best_paths
 from .prior import SEED_BLEND, blend, joint_gaussians, log_bayes_decision, mahalanobis_sq
 
@@ -382,16 +390,8 @@ class _Tracker:
         d.offset_m = (1 - a) * d.offset_m + a * (point - centroid) / scale
 
     def _part_area(self, j: int, shared: bool = False) -> float:
-        """Square metres a joint's part is expected to cover: its first-frame region, or the
-        disc of its radius if larger (the region may be part of the part: a shoe's heel).
-        Where the pair found one region for both (``shared``: the hands clasped, the feet
-        together), half of that region: it holds both parts whole, and a disc's floor would
-        make the blob of both smaller than one part (02_04 from the front: both hands 91 px,
-        the disc 161)."""
-        if shared:
-            return self.parts[j].area_m2 / 2.0
-        disc = np.pi * part_radius(self.names[j]) ** 2
-        return max(self.parts[j].area_m2, disc)
+        """Square metres joint j's part is expected to cover (``parts.part_area``)."""
+        return part_area(self.parts[j], self.names[j], shared)
 
     def result(self) -> TrackResult:
         """The clip's tracks: the frame-by-frame picks, then, with ``paths``, every group's

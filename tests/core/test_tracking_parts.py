@@ -4,9 +4,10 @@ shoes apart find a region each."""
 
 import cv2
 import numpy as np
+import pytest
 
 from core.tracking.detectors import FrameImages, JointDictionary
-from core.tracking.parts import one_region
+from core.tracking.parts import one_region, part_area
 
 SCALE = 100.0  # pixels per metre: a shoe of radius 6 px is the 0.06 m part
 WALL, SHOE = (150, 150, 150), (40, 40, 40)  # BGR
@@ -49,3 +50,15 @@ def test_a_part_not_found_is_not_one_region_with_its_mirror():
     blank = JointDictionary(found.colour, found.area_m2, found.offset_m.copy(), contrast=0.0)
     assert one_region([found, found], ankles, SCALE)
     assert not one_region([found, blank], ankles, SCALE)
+
+
+def test_a_shared_region_is_half_a_part_each_and_a_partial_one_takes_the_disc():
+    """Clasped hands are one region smaller than a hand's disc: each part is half of it (else
+    the blob of both would be less than one part, and no two joints could share it). A region
+    of one joint alone keeps the disc's floor (it may be a shoe's heel)."""
+    hands = JointDictionary(np.zeros(3), 0.0044, np.zeros(2), contrast=10.0)  # both hands
+    disc = np.pi * 0.05**2
+    assert part_area(hands, "left_wrist", shared=True) == pytest.approx(0.0022)
+    assert part_area(hands, "left_wrist") == pytest.approx(disc)  # alone: the disc's floor
+    large = JointDictionary(np.zeros(3), 0.02, np.zeros(2), contrast=10.0)
+    assert part_area(large, "left_ankle") == pytest.approx(0.02)
