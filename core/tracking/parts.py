@@ -155,7 +155,7 @@ def one_region(
     ca = points[0] - a.offset_m * scale
     cb = points[1] - b.offset_m * scale
     if a.contrast <= 0 or b.contrast <= 0 or a.area_m2 <= 0 or b.area_m2 <= 0:
-        return False  # a part not found (a disc) or taken from the mirror
+        return False  # a part not found on the first frame (a disc, or its mirror's copy)
     same_size = abs(np.log(a.area_m2 / b.area_m2)) < np.log(1.1)
     return bool(np.linalg.norm(ca - cb) < near * scale and same_size)
 
