@@ -235,11 +235,6 @@ class _Tracker:
         self.last_mean = np.array(start)
         self.anchor = names.index(config.anchor) if config.anchor in names else None
         self.groups = part_groups(names, self.anchor) if config.paths is not None else []
-        # per group, whether its two joints found one region on the first frame (half each)
-        self.shared = [
-            len(g) == 2 and one_region([self.parts[j] for j in g], start[list(g)], scale)
-            for g in self.groups
-        ]
         # frame 0's "blobs" are the start points, so that frame 1's flow carries them
         self.blobs: list[list[np.ndarray]] = [
             [np.column_stack([start[list(g)], np.zeros(len(g))])] for g in self.groups
@@ -399,12 +394,12 @@ class _Tracker:
         points, conf = np.array(self.points), np.array(self.confidence)
         prior, source = np.array(self.prior), np.array(self.source)
         scales = np.array(self.scales)
-        for group, blobs, moved, shared in zip(
-            self.groups, self.blobs, self.moved, self.shared, strict=True
-        ):
+        for group, blobs, moved in zip(self.groups, self.blobs, self.moved, strict=True):
             if not distinctive(blobs, self.config.paths.most):
                 continue  # the part's colour is everywhere: its frame-by-frame picks stay
             g = list(group)
+            # the pair found one region on the first frame (feet together): half a part each
+            shared = len(g) == 2 and one_region([self.parts[j] for j in g], points[0, g], scales[0])
             # one offset and one size for the pair: the two parts look alike, and an offset or a
             # size of each side's own would make one labelling cheaper than its mirror all clip
             # long (which joint is which is for the steps where the two meet to decide)
